@@ -1,1 +1,6 @@
+//! CommNet Workbench: the CommNet model family (Sukhbaatar, Szlam & Fergus, NIPS 2016), its
+//! tasks and trainers, and a terminal workbench to watch and dissect them.
+//!
+//! Dependencies run one way: [`nn`] <- [`model`] <- [`train`]; [`envs`] depends on nothing above.
+
 pub mod nn;

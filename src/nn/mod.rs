@@ -1,1 +1,14 @@
+//! `nn`: tensors, reverse-mode autodiff, parameters and optimisers. Depends on nothing above it.
 
+pub mod optim;
+pub mod params;
+pub mod tape;
+pub mod tensor;
+
+pub use optim::{Adam, Optimizer, RmsProp, clip_global_norm};
+pub use params::{ParamId, Params};
+pub use tape::{CommGraph, Graph, Tape, Var};
+pub use tensor::{Mat, gemm};
+
+#[cfg(test)]
+mod gradcheck;

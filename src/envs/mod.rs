@@ -1,0 +1,54 @@
+//! Environments: the paper's tasks, each a multi-agent game in the PettingZoo-Parallel spirit.
+//!
+//! This folder depends on nothing else in the crate: an environment knows nothing of models or
+//! training. Every environment owns its seeded RNG, so an episode is a pure function of the seed
+//! given to [`Env::reset`] and of the actions it receives.
+//!
+//! Observations are *sparse*: the list of active input indices of one agent (one-hot words over a
+//! vocabulary, see original-code-notes section 1). The model's encoder consumes them as an
+//! embedding bag, which equals multiplying the binary vector but is far cheaper.
+
+pub mod levers;
+
+/// What a model must know about an environment to control it.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct EnvSpec {
+    /// Number of agent slots J (N_max for traffic). Slots may be inactive.
+    pub n_slots: usize,
+    /// Size of the (sparse) input vocabulary: every observation index is `< input_dim`.
+    pub input_dim: usize,
+    /// Sizes of the softmax action heads (one entry per head; traffic has `[2]`).
+    pub action_heads: Vec<usize>,
+    /// Fixed episode length in steps (the loop always runs all of them; inactive slots are masked).
+    pub max_steps: usize,
+}
+
+/// A multi-agent environment with a fixed number of slots.
+///
+/// The step protocol mirrors the original code's `train_batch` loop (notes 4.1): read the active
+/// mask and observations, act, then the environment updates and returns per-slot rewards for the
+/// slots that were active at the start of the step.
+pub trait Env: Send {
+    fn spec(&self) -> &EnvSpec;
+    /// Start a new episode; everything random in it derives from `seed`.
+    fn reset(&mut self, seed: u64);
+    /// Whether slot `slot` holds a live agent now.
+    fn active(&self, slot: usize) -> bool;
+    /// Append the active input indices of `slot` to `out` (nothing for an inactive slot).
+    fn observe(&self, slot: usize, out: &mut Vec<u32>);
+    /// Grid position (row, column), 1-indexed, of an active slot; used for local communication.
+    fn position(&self, slot: usize) -> Option<(i32, i32)>;
+    /// Apply one action per (slot, head), laid out slot-major: `actions[slot * n_heads + head]`.
+    /// Actions of inactive slots are ignored. Writes each slot's reward for this step into
+    /// `rewards` (zero for slots inactive at the start of the step) and returns `true` once the
+    /// episode is over.
+    fn step(&mut self, actions: &[usize], rewards: &mut [f32]) -> bool;
+    /// Rewards given once at the end of the episode (combat); zero by default.
+    fn terminal_rewards(&self, rewards: &mut [f32]) {
+        rewards.iter_mut().for_each(|r| *r = 0.0);
+    }
+    /// Whether the episode counts as a success (traffic: no collision; levers: all distinct).
+    fn success(&self) -> bool;
+    /// Set the curriculum hardness h in [0, 1] (notes 4.6); a no-op for tasks without one.
+    fn set_curriculum(&mut self, _h: f64) {}
+}

@@ -1,0 +1,270 @@
+//! Every op's gradient against central finite differences.
+//!
+//! Each case builds a small graph whose inputs are all parameters (so the gradient with respect
+//! to every operand is checked), reduces the op's output to a scalar with fixed random weights,
+//! and compares the tape's gradient with (L(p + e) - L(p - e)) / 2e for every scalar of every
+//! parameter.
+
+use super::*;
+use rand::SeedableRng;
+use rand::rngs::SmallRng;
+
+fn weights(n: usize, seed: u64) -> Vec<f32> {
+    let mut s = seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1;
+    (0..n)
+        .map(|_| {
+            s ^= s << 13;
+            s ^= s >> 7;
+            s ^= s << 17;
+            ((s >> 40) as f32 / (1u64 << 24) as f32) * 2.0 - 1.0
+        })
+        .collect()
+}
+
+/// Reduce `out` to a scalar with fixed weights.
+fn reduce(g: &mut Graph, out: Var) -> Var {
+    let n = g.value(out).len();
+    let w = weights(n, 99);
+    g.weighted_sum(out, &w)
+}
+
+fn check(name: &str, mut params: Params, build: impl Fn(&mut Graph) -> Var) {
+    let mut tape = Tape::new();
+    let analytic: Vec<Mat> = {
+        let mut g = tape.graph(&params);
+        let out = build(&mut g);
+        let loss = reduce(&mut g, out);
+        g.backward(loss);
+        tape.param_grads().to_vec()
+    };
+    let loss_at = |params: &Params, tape: &mut Tape| {
+        let mut g = tape.graph(params);
+        let out = build(&mut g);
+        let l = reduce(&mut g, out);
+        g.value(l)[(0, 0)] as f64
+    };
+    let eps = 1e-2f32;
+    let mut worst = 0.0f64;
+    for p in 0..params.len() {
+        for k in 0..params.values()[p].len() {
+            let orig = params.values()[p].as_slice()[k];
+            params.values_mut()[p].as_mut_slice()[k] = orig + eps;
+            let lp = loss_at(&params, &mut tape);
+            params.values_mut()[p].as_mut_slice()[k] = orig - eps;
+            let lm = loss_at(&params, &mut tape);
+            params.values_mut()[p].as_mut_slice()[k] = orig;
+            let numeric = (lp - lm) / (2.0 * eps as f64);
+            let a = analytic[p].as_slice()[k] as f64;
+            let err = (a - numeric).abs() / (1.0 + a.abs().max(numeric.abs()));
+            worst = worst.max(err);
+            assert!(
+                err < 5e-3,
+                "{name}: param {} [{k}]: analytic {a} vs numeric {numeric}",
+                params.names()[p]
+            );
+        }
+    }
+    assert!(worst.is_finite());
+}
+
+fn rand_params(shapes: &[(&str, usize, usize)], seed: u64) -> Params {
+    let mut rng = SmallRng::seed_from_u64(seed);
+    let mut p = Params::new();
+    for &(n, r, c) in shapes {
+        p.add_normal(n, r, c, 0.7, &mut rng);
+    }
+    p
+}
+
+#[test]
+fn grad_linear() {
+    let p = rand_params(&[("x", 4, 5), ("w", 3, 4), ("b", 3, 1)], 1);
+    check("linear", p, |g| {
+        let (x, w, b) = (
+            g.param(ParamId(0)),
+            g.param(ParamId(1)),
+            g.param(ParamId(2)),
+        );
+        g.linear(x, w, Some(b))
+    });
+}
+
+#[test]
+fn grad_linear_without_bias_and_tiny_dims() {
+    let p = rand_params(&[("x", 1, 2), ("w", 2, 1)], 2);
+    check("linear-tiny", p, |g| {
+        let (x, w) = (g.param(ParamId(0)), g.param(ParamId(1)));
+        g.linear(x, w, None)
+    });
+}
+
+#[test]
+fn grad_embed_bag() {
+    let p = rand_params(&[("table", 3, 6), ("bias", 3, 1)], 3);
+    check("embed_bag", p, |g| {
+        let (t, b) = (g.param(ParamId(0)), g.param(ParamId(1)));
+        // Four agents: words {0, 2}, {}, {5, 5, 1} (a repeated index counts twice), {3}.
+        g.embed_bag(t, Some(b), &[0, 2, 2, 5, 6], &[0, 2, 5, 5, 1, 3])
+    });
+}
+
+#[test]
+fn grad_elementwise() {
+    let p = rand_params(&[("a", 3, 4), ("b", 3, 4), ("bias", 3, 1)], 4);
+    check("add/mul/scale/bias", p, |g| {
+        let (a, b, bias) = (
+            g.param(ParamId(0)),
+            g.param(ParamId(1)),
+            g.param(ParamId(2)),
+        );
+        let s = g.add(a, b);
+        let m = g.mul(s, a);
+        let sq = g.mul(b, b);
+        let m = g.add(m, sq);
+        let m = g.scale(m, 0.7);
+        g.add_bias(m, bias)
+    });
+}
+
+#[test]
+fn grad_activations() {
+    let p = rand_params(&[("a", 4, 5)], 5);
+    check("tanh", p.clone(), |g| {
+        let a = g.param(ParamId(0));
+        g.tanh(a)
+    });
+    check("sigmoid", p.clone(), |g| {
+        let a = g.param(ParamId(0));
+        g.sigmoid(a)
+    });
+    // Keep ReLU's inputs away from its kink, where finite differences are meaningless.
+    let mut p = p;
+    p.values_mut()[0]
+        .iter_mut()
+        .for_each(|v| *v = v.signum() * (v.abs() + 0.1));
+    check("relu", p, |g| {
+        let a = g.param(ParamId(0));
+        g.relu(a)
+    });
+}
+
+#[test]
+fn grad_concat_slice_reshape() {
+    let p = rand_params(&[("a", 2, 3), ("b", 3, 3)], 6);
+    check("concat/slice/reshape", p, |g| {
+        let (a, b) = (g.param(ParamId(0)), g.param(ParamId(1)));
+        let c = g.concat(&[a, b, a]);
+        let s = g.slice_rows(c, 1, 3);
+        let t = g.tanh(s);
+        let r = g.reshape(t, 9, 1);
+        let r2 = g.reshape(c, 21, 1);
+        let r3 = g.slice_rows(r2, 5, 9);
+        g.add(r, r3)
+    });
+}
+
+#[test]
+fn grad_comm_mean_broadcast_and_local() {
+    let p = rand_params(&[("h", 3, 7)], 7);
+    // Two episodes: columns 0..4 and 4..7; agent 2 is dead.
+    let alive = [true, true, false, true, true, true, true];
+    let mut graph = CommGraph::default();
+    graph.broadcast(&[0..4, 4..7], &alive);
+    check("comm broadcast", p.clone(), |g| {
+        let h = g.param(ParamId(0));
+        g.comm(h, &graph)
+    });
+    let mut local = CommGraph::default();
+    local.clear();
+    for r in 0..7 {
+        for s in 0..7 {
+            if s != r && (s as i32 - r as i32).abs() <= 2 {
+                local.push_sender(s, 0.0);
+            }
+        }
+        local.finish_receiver(true);
+    }
+    check("comm local", p, |g| {
+        let h = g.param(ParamId(0));
+        g.comm(h, &local)
+    });
+}
+
+#[test]
+fn grad_lstm_cell() {
+    let p = rand_params(&[("pre", 8, 3), ("c_prev", 2, 3)], 8);
+    check("lstm", p, |g| {
+        let (pre, c0) = (g.param(ParamId(0)), g.param(ParamId(1)));
+        let gates = g.lstm_gates(pre);
+        let c = g.lstm_cell(gates, c0);
+        let h = g.lstm_hidden(gates, c);
+        g.concat(&[h, c])
+    });
+}
+
+#[test]
+fn grad_log_softmax_gather_losses() {
+    let p = rand_params(&[("logits", 3, 4), ("v", 1, 4)], 9);
+    check("log_softmax", p.clone(), |g| {
+        let l = g.param(ParamId(0));
+        g.log_softmax(l)
+    });
+    check("gather + sq_err + sum", p, |g| {
+        let (l, v) = (g.param(ParamId(0)), g.param(ParamId(1)));
+        let lp = g.log_softmax(l);
+        let a = g.gather(lp, &[2, 0, 1, 1]);
+        let pg = g.weighted_sum(a, &[0.5, -1.0, 2.0, 0.1]);
+        let be = g.sq_err(v, &[1.0, -0.5, 0.2, 0.0], &[1.0, 1.0, 0.0, 0.3]);
+        let s = g.sum(v);
+        let t = g.add(pg, be);
+        g.add(t, s)
+    });
+}
+
+#[test]
+fn backward_from_a_mark_stops_there() {
+    // x -> tanh -> (mark) -> scale: a backward from the mark leaves x's gradient untouched.
+    let params = rand_params(&[("x", 2, 2)], 10);
+    let mut tape = Tape::new();
+    let mut g = tape.graph(&params);
+    let x = g.param(ParamId(0));
+    let t = g.tanh(x);
+    let mark = g.mark();
+    let s = g.sum(t);
+    g.backward_from(&[s], mark);
+    assert!(tape.param_grads()[0].iter().all(|&v| v == 0.0));
+    let mut g = tape.graph(&params);
+    let x = g.param(ParamId(0));
+    let t = g.tanh(x);
+    let s = g.sum(t);
+    g.backward(s);
+    assert!(tape.param_grads()[0].iter().all(|&v| v != 0.0));
+}
+
+#[test]
+fn reused_tape_gives_identical_results_and_grads_accumulate() {
+    let params = rand_params(&[("x", 3, 3), ("w", 3, 3)], 11);
+    let mut tape = Tape::new();
+    let run = |tape: &mut Tape| {
+        let mut g = tape.graph(&params);
+        let (x, w) = (g.param(ParamId(0)), g.param(ParamId(1)));
+        let y = g.linear(x, w, None);
+        let y = g.tanh(y);
+        let l = g.sum(y);
+        g.backward(l);
+        g.value(l)[(0, 0)]
+    };
+    let a = run(&mut tape);
+    let g1 = tape.param_grads().to_vec();
+    let b = run(&mut tape);
+    assert_eq!(a, b);
+    for (x, y) in tape.param_grads().iter().zip(&g1) {
+        assert!(
+            (x - y * 2.0).abs().max() < 1e-6,
+            "second backward adds to the first"
+        );
+    }
+    tape.zero_param_grads();
+    run(&mut tape);
+    assert_eq!(tape.param_grads(), &g1[..]);
+}

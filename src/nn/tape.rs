@@ -1,0 +1,1224 @@
+//! A reverse-mode autodiff tape of coarse, fused ops.
+//!
+//! Model code is written once as a forward pass on a [`Graph`]; every op runs eagerly and records
+//! itself, and [`Graph::backward`] walks the record in reverse. The ops are deliberately coarse
+//! (a whole linear layer, an embedding bag, the masked communication mean, an LSTM cell) so that a
+//! CommNet step is a few dozen nodes, not thousands.
+//!
+//! Speed rules (rust-stack-notes 2): a [`Tape`] is a workspace reused from step to step: node
+//! values, gradients and the small index arenas keep their allocations, so after the first
+//! forward nothing is allocated; every product goes through [`gemm`]; gradients are written with
+//! `beta = 0` on their first contribution instead of zeroing buffers; `tanh` is the rational one.
+//!
+//! Layout: one column per agent (see [`super::tensor`]).
+
+use super::params::{ParamId, Params};
+use super::tensor::{Mat, fast_sigmoid, fast_tanh, gemm, reshape};
+
+/// A node of the tape.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub struct Var(u32);
+
+impl Var {
+    pub fn index(self) -> usize {
+        self.0 as usize
+    }
+}
+
+/// A range in one of the tape's arenas.
+#[derive(Clone, Copy, Debug)]
+struct Span {
+    start: u32,
+    len: u32,
+}
+
+impl Span {
+    fn range(self) -> std::ops::Range<usize> {
+        self.start as usize..(self.start + self.len) as usize
+    }
+}
+
+#[derive(Clone, Copy, Debug)]
+enum Op {
+    Param(ParamId),
+    Input,
+    Linear {
+        x: Var,
+        w: Var,
+        b: Option<Var>,
+    },
+    EmbedBag {
+        table: Var,
+        bias: Option<Var>,
+        offsets: Span,
+        idx: Span,
+    },
+    AddBias {
+        x: Var,
+        b: Var,
+    },
+    Add(Var, Var),
+    Mul(Var, Var),
+    Scale(Var, f32),
+    Tanh(Var),
+    Relu(Var),
+    Sigmoid(Var),
+    Concat {
+        parts: Span,
+    },
+    Slice {
+        x: Var,
+        start: usize,
+    },
+    CommMean {
+        h: Var,
+        offsets: Span,
+        senders: Span,
+        weights: Span,
+    },
+    LstmGates(Var),
+    LstmCell {
+        gates: Var,
+        c_prev: Var,
+    },
+    LstmHidden {
+        gates: Var,
+        c: Var,
+    },
+    LogSoftmax(Var),
+    Gather {
+        x: Var,
+        idx: Span,
+    },
+    WeightedSum {
+        x: Var,
+        w: Span,
+    },
+    SqErr {
+        x: Var,
+        target: Span,
+        w: Span,
+    },
+    Sum(Var),
+    Reshape(Var),
+}
+
+#[derive(Clone, Copy, Debug)]
+struct Node {
+    op: Op,
+    rows: usize,
+    cols: usize,
+    needs_grad: bool,
+}
+
+/// A communication graph in CSR form: receiver `r` hears senders
+/// `senders[offsets[r]..offsets[r + 1]]` with the matching `weights`.
+///
+/// The communication mean of Eq. (2) is the weights 1/(J-1) over the other alive agents of the
+/// same episode; local connectivity, Eq. (3), is 1/|N(j)| over the agents in range; the
+/// fully-connected baseline's `sum` mode is weight 1. Building the graph is the model's business;
+/// the op only applies it.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct CommGraph {
+    pub offsets: Vec<u32>,
+    pub senders: Vec<u32>,
+    pub weights: Vec<f32>,
+}
+
+impl CommGraph {
+    /// Empty the graph for `n` receivers, keeping allocations.
+    pub fn clear(&mut self) {
+        self.offsets.clear();
+        self.offsets.push(0);
+        self.senders.clear();
+        self.weights.clear();
+    }
+
+    /// Number of receivers.
+    pub fn n_receivers(&self) -> usize {
+        self.offsets.len().saturating_sub(1)
+    }
+
+    /// Close the current receiver's list, giving each of its senders `weight` (or, with
+    /// `mean`, 1 / count, and nothing when no sender was pushed).
+    pub fn finish_receiver(&mut self, mean: bool) {
+        let start = *self.offsets.last().unwrap_or(&0) as usize;
+        let n = self.senders.len() - start;
+        if mean && n > 0 {
+            let w = 1.0 / n as f32;
+            for x in &mut self.weights[start..] {
+                *x = w;
+            }
+        }
+        self.offsets.push(self.senders.len() as u32);
+    }
+
+    /// Add sender `s` with `weight` to the receiver being built.
+    pub fn push_sender(&mut self, s: usize, weight: f32) {
+        self.senders.push(s as u32);
+        self.weights.push(weight);
+    }
+
+    /// Broadcast mean over the other *alive* agents of each episode (Eq. 2 with the active mask
+    /// of notes 3.2): `groups[g]` is the column range of episode g; dead agents send and receive
+    /// nothing.
+    pub fn broadcast(&mut self, groups: &[std::ops::Range<usize>], alive: &[bool]) {
+        self.clear();
+        for g in groups {
+            for r in g.clone() {
+                if alive[r] {
+                    for s in g.clone() {
+                        if s != r && alive[s] {
+                            self.push_sender(s, 0.0);
+                        }
+                    }
+                }
+                self.finish_receiver(true);
+            }
+        }
+    }
+}
+
+/// The reusable workspace behind a [`Graph`]. One per thread.
+#[derive(Default)]
+pub struct Tape {
+    nodes: Vec<Node>,
+    values: Vec<Mat>,
+    grads: Vec<Mat>,
+    grad_init: Vec<bool>,
+    u32s: Vec<u32>,
+    f32s: Vec<f32>,
+    vars: Vec<Var>,
+    param_nodes: Vec<Option<Var>>,
+    param_grads: Vec<Mat>,
+}
+
+impl Tape {
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// Start a new forward pass over `params`. Parameter gradients are kept (they accumulate over
+    /// passes until [`Tape::zero_param_grads`]), node values from the previous pass are dropped
+    /// logically but their buffers are reused.
+    pub fn graph<'a>(&'a mut self, params: &'a Params) -> Graph<'a> {
+        self.nodes.clear();
+        self.u32s.clear();
+        self.f32s.clear();
+        self.vars.clear();
+        self.param_nodes.clear();
+        self.param_nodes.resize(params.len(), None);
+        if self.param_grads.len() != params.len()
+            || self
+                .param_grads
+                .iter()
+                .zip(params.values())
+                .any(|(g, p)| g.shape() != p.shape())
+        {
+            self.param_grads = params.zeros_like();
+        }
+        Graph { tape: self, params }
+    }
+
+    /// Zero the accumulated parameter gradients.
+    pub fn zero_param_grads(&mut self) {
+        for g in &mut self.param_grads {
+            g.fill(0.0);
+        }
+    }
+
+    /// Gradients accumulated for each parameter (same order as [`Params`]).
+    pub fn param_grads(&self) -> &[Mat] {
+        &self.param_grads
+    }
+
+    /// Value of a non-parameter node of the last pass.
+    pub fn value(&self, v: Var) -> &Mat {
+        &self.values[v.index()]
+    }
+
+    /// Number of nodes recorded by the last pass.
+    pub fn len(&self) -> usize {
+        self.nodes.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.nodes.is_empty()
+    }
+}
+
+/// A forward pass in progress: the tape plus the parameters it reads.
+pub struct Graph<'a> {
+    tape: &'a mut Tape,
+    params: &'a Params,
+}
+
+fn val<'v>(nodes: &[Node], values: &'v [Mat], params: &'v Params, v: Var) -> &'v Mat {
+    match nodes[v.index()].op {
+        Op::Param(p) => params.get(p),
+        _ => &values[v.index()],
+    }
+}
+
+/// Where backward writes the gradient of an input: its node buffer or its parameter's
+/// accumulator. `Some((grad, first))`: `first` means the buffer holds garbage and must be
+/// written, not added to.
+struct Sink<'s> {
+    nodes: &'s [Node],
+    grads: &'s mut [Mat],
+    init: &'s mut [bool],
+    pgrads: &'s mut [Mat],
+}
+
+impl Sink<'_> {
+    fn get(&mut self, v: Var) -> Option<(&mut Mat, bool)> {
+        let n = &self.nodes[v.index()];
+        if !n.needs_grad {
+            return None;
+        }
+        if let Op::Param(p) = n.op {
+            return Some((&mut self.pgrads[p.0], false));
+        }
+        let i = v.index();
+        let first = !self.init[i];
+        if first {
+            reshape(&mut self.grads[i], n.rows, n.cols, false);
+            self.init[i] = true;
+        }
+        Some((&mut self.grads[i], first))
+    }
+
+    /// Like `get`, but zero-filled on first touch: for ops that write only part of the gradient.
+    fn get_zeroed(&mut self, v: Var) -> Option<&mut Mat> {
+        self.get(v).map(|(g, first)| {
+            if first {
+                g.fill(0.0);
+            }
+            g
+        })
+    }
+}
+
+#[inline(always)]
+fn put(dst: &mut f32, v: f32, first: bool) {
+    if first { *dst = v } else { *dst += v }
+}
+
+fn row_sums_into(g: &Mat, db: &mut Mat, first: bool) {
+    let rows = g.nrows();
+    if first {
+        db.fill(0.0);
+    }
+    let db = db.as_mut_slice();
+    for col in g.as_slice().chunks_exact(rows.max(1)) {
+        for (d, &x) in db.iter_mut().zip(col) {
+            *d += x;
+        }
+    }
+}
+
+impl<'a> Graph<'a> {
+    /// The parameter set this pass reads.
+    pub fn params(&self) -> &Params {
+        self.params
+    }
+
+    /// The value of any node, parameters included.
+    pub fn value(&self, v: Var) -> &Mat {
+        val(&self.tape.nodes, &self.tape.values, self.params, v)
+    }
+
+    /// Number of nodes so far: a mark for truncated backward passes.
+    pub fn mark(&self) -> usize {
+        self.tape.nodes.len()
+    }
+
+    fn shape(&self, v: Var) -> (usize, usize) {
+        let n = &self.tape.nodes[v.index()];
+        (n.rows, n.cols)
+    }
+
+    fn needs(&self, v: Var) -> bool {
+        self.tape.nodes[v.index()].needs_grad
+    }
+
+    /// Record a node and hand back its (reshaped, not zeroed) output buffer, taken out of the
+    /// tape so the op can read its inputs while writing it. Call [`Self::finish`] afterwards.
+    fn push(&mut self, op: Op, rows: usize, cols: usize, needs_grad: bool) -> (Var, Mat) {
+        let t = &mut *self.tape;
+        let i = t.nodes.len();
+        t.nodes.push(Node {
+            op,
+            rows,
+            cols,
+            needs_grad,
+        });
+        if t.values.len() <= i {
+            t.values.push(Mat::zeros(0, 0));
+            t.grads.push(Mat::zeros(0, 0));
+            t.grad_init.push(false);
+        }
+        let mut out = std::mem::take(&mut t.values[i]);
+        reshape(&mut out, rows, cols, false);
+        (Var(i as u32), out)
+    }
+
+    fn finish(&mut self, v: Var, out: Mat) -> Var {
+        self.tape.values[v.index()] = out;
+        v
+    }
+
+    fn vals(&self) -> (&[Node], &[Mat], &Params) {
+        (&self.tape.nodes, &self.tape.values, self.params)
+    }
+
+    fn span_u32(&mut self, data: &[u32]) -> Span {
+        let start = self.tape.u32s.len() as u32;
+        self.tape.u32s.extend_from_slice(data);
+        Span {
+            start,
+            len: data.len() as u32,
+        }
+    }
+
+    fn span_f32(&mut self, data: &[f32]) -> Span {
+        let start = self.tape.f32s.len() as u32;
+        self.tape.f32s.extend_from_slice(data);
+        Span {
+            start,
+            len: data.len() as u32,
+        }
+    }
+
+    // ----------------------------------------------------------------------------------------
+    // Leaves
+
+    /// A parameter as a node (recorded once per pass, then reused).
+    pub fn param(&mut self, p: ParamId) -> Var {
+        if let Some(v) = self.tape.param_nodes[p.0] {
+            return v;
+        }
+        let (r, c) = self.params.get(p).shape();
+        let (v, out) = self.push(Op::Param(p), r, c, true);
+        let v = self.finish(v, out);
+        self.tape.param_nodes[p.0] = Some(v);
+        v
+    }
+
+    /// A constant input written in place by `fill` into a reused `rows x cols` buffer
+    /// (whose previous contents are unspecified: `fill` must write every element).
+    pub fn input_with(&mut self, rows: usize, cols: usize, fill: impl FnOnce(&mut Mat)) -> Var {
+        let (v, mut out) = self.push(Op::Input, rows, cols, false);
+        fill(&mut out);
+        self.finish(v, out)
+    }
+
+    /// A constant input copied from `m`.
+    pub fn input(&mut self, m: &Mat) -> Var {
+        self.input_with(m.nrows(), m.ncols(), |o| o.copy_from(m))
+    }
+
+    /// A constant zero input.
+    pub fn zeros(&mut self, rows: usize, cols: usize) -> Var {
+        self.input_with(rows, cols, |o| o.fill(0.0))
+    }
+
+    /// A constant filled with `value` (the recurrent models start h and c at 0.1, notes 3.1).
+    pub fn constant(&mut self, rows: usize, cols: usize, value: f32) -> Var {
+        self.input_with(rows, cols, |o| o.fill(value))
+    }
+
+    // ----------------------------------------------------------------------------------------
+    // Layers
+
+    /// `W x + b`: W is out x in, x is in x N, b is out x 1.
+    pub fn linear(&mut self, x: Var, w: Var, b: Option<Var>) -> Var {
+        let (out_dim, in_dim) = self.shape(w);
+        let (xr, n) = self.shape(x);
+        assert_eq!(
+            in_dim, xr,
+            "linear: W is {out_dim}x{in_dim} but x has {xr} rows"
+        );
+        let ng = self.needs(x) || self.needs(w) || b.is_some_and(|b| self.needs(b));
+        let (v, mut out) = self.push(Op::Linear { x, w, b }, out_dim, n, ng);
+        let (nodes, values, params) = self.vals();
+        gemm(
+            &mut out,
+            1.0,
+            val(nodes, values, params, w),
+            false,
+            val(nodes, values, params, x),
+            false,
+            0.0,
+        );
+        if let Some(b) = b {
+            let bv = val(nodes, values, params, b).as_slice();
+            for col in out.as_mut_slice().chunks_exact_mut(out_dim.max(1)) {
+                for (o, &bb) in col.iter_mut().zip(bv) {
+                    *o += bb;
+                }
+            }
+        }
+        self.finish(v, out)
+    }
+
+    /// Embedding bag: column j of the output is the sum of the table's columns named by
+    /// `idx[offsets[j]..offsets[j + 1]]`, plus `bias`. This is exactly `E x + b` for the binary
+    /// observation vector x (notes section 1), at the cost of the active words only.
+    /// `table` is d x V: each word's embedding is a contiguous column.
+    pub fn embed_bag(
+        &mut self,
+        table: Var,
+        bias: Option<Var>,
+        offsets: &[u32],
+        idx: &[u32],
+    ) -> Var {
+        let (d, vocab) = self.shape(table);
+        let n = offsets.len().saturating_sub(1);
+        debug_assert!(
+            idx.iter().all(|&k| (k as usize) < vocab),
+            "embed_bag: index out of range"
+        );
+        let offsets = self.span_u32(offsets);
+        let idx_s = self.span_u32(idx);
+        let ng = self.needs(table) || bias.is_some_and(|b| self.needs(b));
+        let (v, mut out) = self.push(
+            Op::EmbedBag {
+                table,
+                bias,
+                offsets,
+                idx: idx_s,
+            },
+            d,
+            n,
+            ng,
+        );
+        let (nodes, values, params) = self.vals();
+        let t = val(nodes, values, params, table).as_slice();
+        let bias_v = bias.map(|b| val(nodes, values, params, b).as_slice());
+        let offs = &self.tape.u32s[offsets.range()];
+        let ids = &self.tape.u32s[idx_s.range()];
+        for (j, col) in out.as_mut_slice().chunks_exact_mut(d.max(1)).enumerate() {
+            match bias_v {
+                Some(b) => col.copy_from_slice(b),
+                None => col.fill(0.0),
+            }
+            for &k in &ids[offs[j] as usize..offs[j + 1] as usize] {
+                let e = &t[k as usize * d..(k as usize + 1) * d];
+                for (o, &x) in col.iter_mut().zip(e) {
+                    *o += x;
+                }
+            }
+        }
+        self.finish(v, out)
+    }
+
+    /// `x + b 1^T`: add a column vector to every column.
+    pub fn add_bias(&mut self, x: Var, b: Var) -> Var {
+        let (r, n) = self.shape(x);
+        assert_eq!(self.shape(b), (r, 1), "add_bias: bias shape");
+        let ng = self.needs(x) || self.needs(b);
+        let (v, mut out) = self.push(Op::AddBias { x, b }, r, n, ng);
+        let (nodes, values, params) = self.vals();
+        let bv = val(nodes, values, params, b).as_slice();
+        let xv = val(nodes, values, params, x).as_slice();
+        for (o, xc) in out
+            .as_mut_slice()
+            .chunks_exact_mut(r.max(1))
+            .zip(xv.chunks_exact(r.max(1)))
+        {
+            for ((o, &x), &bb) in o.iter_mut().zip(xc).zip(bv) {
+                *o = x + bb;
+            }
+        }
+        self.finish(v, out)
+    }
+
+    fn binary(&mut self, op: Op, a: Var, b: Var, f: impl Fn(f32, f32) -> f32) -> Var {
+        let (r, c) = self.shape(a);
+        assert_eq!((r, c), self.shape(b), "elementwise op: shapes differ");
+        let ng = self.needs(a) || self.needs(b);
+        let (v, mut out) = self.push(op, r, c, ng);
+        let (nodes, values, params) = self.vals();
+        let (av, bv) = (
+            val(nodes, values, params, a).as_slice(),
+            val(nodes, values, params, b).as_slice(),
+        );
+        for ((o, &x), &y) in out.as_mut_slice().iter_mut().zip(av).zip(bv) {
+            *o = f(x, y);
+        }
+        self.finish(v, out)
+    }
+
+    pub fn add(&mut self, a: Var, b: Var) -> Var {
+        self.binary(Op::Add(a, b), a, b, |x, y| x + y)
+    }
+
+    /// Elementwise product.
+    pub fn mul(&mut self, a: Var, b: Var) -> Var {
+        self.binary(Op::Mul(a, b), a, b, |x, y| x * y)
+    }
+
+    fn unary(&mut self, op: Op, a: Var, f: impl Fn(f32) -> f32) -> Var {
+        let (r, c) = self.shape(a);
+        let ng = self.needs(a);
+        let (v, mut out) = self.push(op, r, c, ng);
+        let (nodes, values, params) = self.vals();
+        for (o, &x) in out
+            .as_mut_slice()
+            .iter_mut()
+            .zip(val(nodes, values, params, a).as_slice())
+        {
+            *o = f(x);
+        }
+        self.finish(v, out)
+    }
+
+    pub fn scale(&mut self, a: Var, s: f32) -> Var {
+        self.unary(Op::Scale(a, s), a, |x| x * s)
+    }
+
+    pub fn tanh(&mut self, a: Var) -> Var {
+        self.unary(Op::Tanh(a), a, fast_tanh)
+    }
+
+    pub fn relu(&mut self, a: Var) -> Var {
+        self.unary(Op::Relu(a), a, |x| x.max(0.0))
+    }
+
+    pub fn sigmoid(&mut self, a: Var) -> Var {
+        self.unary(Op::Sigmoid(a), a, fast_sigmoid)
+    }
+
+    /// Stack the feature rows of `parts` (all with the same number of columns).
+    pub fn concat(&mut self, parts: &[Var]) -> Var {
+        let n = self.shape(parts[0]).1;
+        let rows: usize = parts.iter().map(|&p| self.shape(p).0).sum();
+        assert!(
+            parts.iter().all(|&p| self.shape(p).1 == n),
+            "concat: column counts differ"
+        );
+        let ng = parts.iter().any(|&p| self.needs(p));
+        let start = self.tape.vars.len() as u32;
+        self.tape.vars.extend_from_slice(parts);
+        let span = Span {
+            start,
+            len: parts.len() as u32,
+        };
+        let (v, mut out) = self.push(Op::Concat { parts: span }, rows, n, ng);
+        let (nodes, values, params) = self.vals();
+        let mut r0 = 0;
+        for &p in &self.tape.vars[span.range()] {
+            let pv = val(nodes, values, params, p);
+            let pr = pv.nrows();
+            for j in 0..n {
+                out.as_mut_slice()[j * rows + r0..j * rows + r0 + pr]
+                    .copy_from_slice(&pv.as_slice()[j * pr..(j + 1) * pr]);
+            }
+            r0 += pr;
+        }
+        self.finish(v, out)
+    }
+
+    /// Rows `start..start + len` of `x`.
+    pub fn slice_rows(&mut self, x: Var, start: usize, len: usize) -> Var {
+        let (r, n) = self.shape(x);
+        assert!(start + len <= r, "slice_rows: {start}+{len} > {r}");
+        let ng = self.needs(x);
+        let (v, mut out) = self.push(Op::Slice { x, start }, len, n, ng);
+        let (nodes, values, params) = self.vals();
+        let xv = val(nodes, values, params, x).as_slice();
+        for j in 0..n {
+            out.as_mut_slice()[j * len..(j + 1) * len]
+                .copy_from_slice(&xv[j * r + start..j * r + start + len]);
+        }
+        self.finish(v, out)
+    }
+
+    /// The same data seen as a `rows x cols` matrix (column-major order is kept). With one column
+    /// per agent and an episode's agents adjacent, a d x (B J) matrix reshaped to (d J) x B puts
+    /// each episode's whole state in one column: that is how the fully-connected baseline's
+    /// fixed-size T is applied.
+    pub fn reshape(&mut self, x: Var, rows: usize, cols: usize) -> Var {
+        let (r, c) = self.shape(x);
+        assert_eq!(r * c, rows * cols, "reshape: sizes differ");
+        let ng = self.needs(x);
+        let (v, mut out) = self.push(Op::Reshape(x), rows, cols, ng);
+        let (nodes, values, params) = self.vals();
+        out.as_mut_slice()
+            .copy_from_slice(val(nodes, values, params, x).as_slice());
+        self.finish(v, out)
+    }
+
+    /// Communication: column r of the output is `sum_s w_rs h_s` over the senders of r in
+    /// `graph` (Eq. 2, or Eq. 3 for local connectivity).
+    pub fn comm(&mut self, h: Var, graph: &CommGraph) -> Var {
+        let (d, n) = self.shape(h);
+        assert_eq!(
+            graph.n_receivers(),
+            n,
+            "comm: graph has {} receivers for {n} columns",
+            graph.n_receivers()
+        );
+        let offsets = self.span_u32(&graph.offsets);
+        let senders = self.span_u32(&graph.senders);
+        let weights = self.span_f32(&graph.weights);
+        let ng = self.needs(h);
+        let (v, mut out) = self.push(
+            Op::CommMean {
+                h,
+                offsets,
+                senders,
+                weights,
+            },
+            d,
+            n,
+            ng,
+        );
+        let (nodes, values, params) = self.vals();
+        let hv = val(nodes, values, params, h).as_slice();
+        let (offs, snd, wts) = (
+            &self.tape.u32s[offsets.range()],
+            &self.tape.u32s[senders.range()],
+            &self.tape.f32s[weights.range()],
+        );
+        for (r, col) in out.as_mut_slice().chunks_exact_mut(d.max(1)).enumerate() {
+            col.fill(0.0);
+            for e in offs[r] as usize..offs[r + 1] as usize {
+                let s = snd[e] as usize;
+                let w = wts[e];
+                for (o, &x) in col.iter_mut().zip(&hv[s * d..(s + 1) * d]) {
+                    *o += w * x;
+                }
+            }
+        }
+        self.finish(v, out)
+    }
+
+    /// LSTM gate activations from the 4d x N pre-activation, in the original code's block order
+    /// [forget, input, output, candidate] (notes 3.1): sigmoid on the first three, tanh on the
+    /// candidate.
+    pub fn lstm_gates(&mut self, pre: Var) -> Var {
+        let (r, n) = self.shape(pre);
+        assert_eq!(r % 4, 0, "lstm_gates: rows must be 4d");
+        let d = r / 4;
+        let ng = self.needs(pre);
+        let (v, mut out) = self.push(Op::LstmGates(pre), r, n, ng);
+        let (nodes, values, params) = self.vals();
+        let pv = val(nodes, values, params, pre).as_slice();
+        for (o, p) in out
+            .as_mut_slice()
+            .chunks_exact_mut(r.max(1))
+            .zip(pv.chunks_exact(r.max(1)))
+        {
+            for i in 0..3 * d {
+                o[i] = fast_sigmoid(p[i]);
+            }
+            for i in 3 * d..r {
+                o[i] = fast_tanh(p[i]);
+            }
+        }
+        self.finish(v, out)
+    }
+
+    /// LSTM cell state: c = f * c_prev + i * g.
+    pub fn lstm_cell(&mut self, gates: Var, c_prev: Var) -> Var {
+        let (r, n) = self.shape(gates);
+        let d = r / 4;
+        assert_eq!(self.shape(c_prev), (d, n), "lstm_cell: c_prev shape");
+        let ng = self.needs(gates) || self.needs(c_prev);
+        let (v, mut out) = self.push(Op::LstmCell { gates, c_prev }, d, n, ng);
+        let (nodes, values, params) = self.vals();
+        let (gv, cv) = (
+            val(nodes, values, params, gates).as_slice(),
+            val(nodes, values, params, c_prev).as_slice(),
+        );
+        for j in 0..n {
+            let g = &gv[j * r..(j + 1) * r];
+            for k in 0..d {
+                out[(k, j)] = g[k] * cv[j * d + k] + g[d + k] * g[3 * d + k];
+            }
+        }
+        self.finish(v, out)
+    }
+
+    /// LSTM hidden state: h = tanh(c) * o.
+    pub fn lstm_hidden(&mut self, gates: Var, c: Var) -> Var {
+        let (r, n) = self.shape(gates);
+        let d = r / 4;
+        assert_eq!(self.shape(c), (d, n), "lstm_hidden: c shape");
+        let ng = self.needs(gates) || self.needs(c);
+        let (v, mut out) = self.push(Op::LstmHidden { gates, c }, d, n, ng);
+        let (nodes, values, params) = self.vals();
+        let (gv, cv) = (
+            val(nodes, values, params, gates).as_slice(),
+            val(nodes, values, params, c).as_slice(),
+        );
+        for j in 0..n {
+            for k in 0..d {
+                out[(k, j)] = fast_tanh(cv[j * d + k]) * gv[j * r + 2 * d + k];
+            }
+        }
+        self.finish(v, out)
+    }
+
+    /// Log-softmax over each column (one distribution per agent).
+    pub fn log_softmax(&mut self, x: Var) -> Var {
+        let (r, n) = self.shape(x);
+        let ng = self.needs(x);
+        let (v, mut out) = self.push(Op::LogSoftmax(x), r, n, ng);
+        let (nodes, values, params) = self.vals();
+        let xv = val(nodes, values, params, x).as_slice();
+        for (o, xc) in out
+            .as_mut_slice()
+            .chunks_exact_mut(r.max(1))
+            .zip(xv.chunks_exact(r.max(1)))
+        {
+            let m = xc.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+            let lse = m + xc.iter().map(|&z| (z - m).exp()).sum::<f32>().ln();
+            for (o, &z) in o.iter_mut().zip(xc) {
+                *o = z - lse;
+            }
+        }
+        self.finish(v, out)
+    }
+
+    /// `out[0, j] = x[idx[j], j]`: the log-probability of each agent's chosen action.
+    pub fn gather(&mut self, x: Var, idx: &[u32]) -> Var {
+        let (r, n) = self.shape(x);
+        assert_eq!(idx.len(), n, "gather: one index per column");
+        assert!(
+            idx.iter().all(|&i| (i as usize) < r),
+            "gather: index out of range"
+        );
+        let span = self.span_u32(idx);
+        let ng = self.needs(x);
+        let (v, mut out) = self.push(Op::Gather { x, idx: span }, 1, n, ng);
+        let (nodes, values, params) = self.vals();
+        let xv = val(nodes, values, params, x).as_slice();
+        for (j, &i) in self.tape.u32s[span.range()].iter().enumerate() {
+            out[(0, j)] = xv[j * r + i as usize];
+        }
+        self.finish(v, out)
+    }
+
+    /// The scalar `sum(x * w)` for a constant weight array `w` (same layout as x). With
+    /// w = advantage, this is the REINFORCE term; with w = mask / n, a masked mean.
+    pub fn weighted_sum(&mut self, x: Var, w: &[f32]) -> Var {
+        let (r, n) = self.shape(x);
+        assert_eq!(w.len(), r * n, "weighted_sum: weight length");
+        let span = self.span_f32(w);
+        let ng = self.needs(x);
+        let (v, mut out) = self.push(Op::WeightedSum { x, w: span }, 1, 1, ng);
+        let (nodes, values, params) = self.vals();
+        let xv = val(nodes, values, params, x).as_slice();
+        out[(0, 0)] = xv
+            .iter()
+            .zip(&self.tape.f32s[span.range()])
+            .map(|(&a, &b)| a * b)
+            .sum();
+        self.finish(v, out)
+    }
+
+    /// The scalar `sum(w * (x - target)^2)`: the baseline's regression loss.
+    pub fn sq_err(&mut self, x: Var, target: &[f32], w: &[f32]) -> Var {
+        let (r, n) = self.shape(x);
+        assert_eq!(target.len(), r * n, "sq_err: target length");
+        assert_eq!(w.len(), r * n, "sq_err: weight length");
+        let ts = self.span_f32(target);
+        let ws = self.span_f32(w);
+        let ng = self.needs(x);
+        let (v, mut out) = self.push(
+            Op::SqErr {
+                x,
+                target: ts,
+                w: ws,
+            },
+            1,
+            1,
+            ng,
+        );
+        let (nodes, values, params) = self.vals();
+        let xv = val(nodes, values, params, x).as_slice();
+        let (t, wt) = (&self.tape.f32s[ts.range()], &self.tape.f32s[ws.range()]);
+        out[(0, 0)] = xv
+            .iter()
+            .zip(t)
+            .zip(wt)
+            .map(|((&a, &b), &c)| c * (a - b) * (a - b))
+            .sum();
+        self.finish(v, out)
+    }
+
+    /// The scalar sum of all elements.
+    pub fn sum(&mut self, x: Var) -> Var {
+        let ng = self.needs(x);
+        let (v, mut out) = self.push(Op::Sum(x), 1, 1, ng);
+        let (nodes, values, params) = self.vals();
+        out[(0, 0)] = val(nodes, values, params, x).iter().sum();
+        self.finish(v, out)
+    }
+
+    // ----------------------------------------------------------------------------------------
+    // Backward
+
+    /// Backpropagate from the scalar `loss` through the whole tape, accumulating into the
+    /// parameter gradients.
+    pub fn backward(&mut self, loss: Var) {
+        self.backward_from(&[loss], 0);
+    }
+
+    /// Backpropagate from `seeds` (each seeded with gradient 1 everywhere), visiting only nodes
+    /// with index >= `lowest`: gradients stop at that mark. Truncated BPTT (notes 4.3) calls this
+    /// once per chunk with the chunk's losses and the window's first node.
+    pub fn backward_from(&mut self, seeds: &[Var], lowest: usize) {
+        let t = &mut *self.tape;
+        t.grad_init.iter_mut().for_each(|b| *b = false);
+        let Some(top) = seeds.iter().map(|s| s.index()).max() else {
+            return;
+        };
+        for &s in seeds {
+            let n = t.nodes[s.index()];
+            reshape(&mut t.grads[s.index()], n.rows, n.cols, false);
+            if t.grad_init[s.index()] {
+                t.grads[s.index()].add_scalar_mut(1.0);
+            } else {
+                t.grads[s.index()].fill(1.0);
+                t.grad_init[s.index()] = true;
+            }
+        }
+        for i in (lowest..=top).rev() {
+            let node = t.nodes[i];
+            if !t.grad_init[i] || !node.needs_grad {
+                continue;
+            }
+            if let Op::Param(_) | Op::Input = node.op {
+                continue;
+            }
+            let g = std::mem::take(&mut t.grads[i]);
+            let mut sink = Sink {
+                nodes: &t.nodes,
+                grads: &mut t.grads,
+                init: &mut t.grad_init,
+                pgrads: &mut t.param_grads,
+            };
+            backward_op(
+                node,
+                &g,
+                &t.values[i],
+                &t.values,
+                self.params,
+                &t.u32s,
+                &t.f32s,
+                &t.vars,
+                &mut sink,
+            );
+            t.grads[i] = g;
+        }
+    }
+}
+
+#[allow(clippy::too_many_arguments)]
+fn backward_op(
+    node: Node,
+    g: &Mat,
+    y: &Mat,
+    values: &[Mat],
+    params: &Params,
+    u32s: &[u32],
+    f32s: &[f32],
+    vars: &[Var],
+    sink: &mut Sink<'_>,
+) {
+    let nodes = sink.nodes;
+    let v = |x: Var| val(nodes, values, params, x);
+    let gs = g.as_slice();
+    match node.op {
+        Op::Param(_) | Op::Input => {}
+        Op::Linear { x, w, b } => {
+            if let Some((dw, first)) = sink.get(w) {
+                gemm(dw, 1.0, g, false, v(x), true, if first { 0.0 } else { 1.0 });
+            }
+            if let Some((dx, first)) = sink.get(x) {
+                gemm(dx, 1.0, v(w), true, g, false, if first { 0.0 } else { 1.0 });
+            }
+            if let Some(b) = b
+                && let Some((db, first)) = sink.get(b)
+            {
+                row_sums_into(g, db, first);
+            }
+        }
+        Op::EmbedBag {
+            table,
+            bias,
+            offsets,
+            idx,
+        } => {
+            let d = node.rows;
+            if let Some(dt) = sink.get_zeroed(table) {
+                let (offs, ids) = (&u32s[offsets.range()], &u32s[idx.range()]);
+                let dts = dt.as_mut_slice();
+                for (j, gc) in gs.chunks_exact(d.max(1)).enumerate() {
+                    for &k in &ids[offs[j] as usize..offs[j + 1] as usize] {
+                        for (o, &x) in dts[k as usize * d..(k as usize + 1) * d].iter_mut().zip(gc)
+                        {
+                            *o += x;
+                        }
+                    }
+                }
+            }
+            if let Some(b) = bias
+                && let Some((db, first)) = sink.get(b)
+            {
+                row_sums_into(g, db, first);
+            }
+        }
+        Op::AddBias { x, b } => {
+            if let Some((dx, first)) = sink.get(x) {
+                for (o, &gg) in dx.as_mut_slice().iter_mut().zip(gs) {
+                    put(o, gg, first);
+                }
+            }
+            if let Some((db, first)) = sink.get(b) {
+                row_sums_into(g, db, first);
+            }
+        }
+        Op::Add(a, b) => {
+            for x in [a, b] {
+                if let Some((dx, first)) = sink.get(x) {
+                    for (o, &gg) in dx.as_mut_slice().iter_mut().zip(gs) {
+                        put(o, gg, first);
+                    }
+                }
+            }
+        }
+        Op::Mul(a, b) => {
+            // Values are read before either gradient is written, so mul(a, a) is right too.
+            if let Some((da, first)) = sink.get(a) {
+                for ((o, &gg), &bv) in da.as_mut_slice().iter_mut().zip(gs).zip(v(b).as_slice()) {
+                    put(o, gg * bv, first);
+                }
+            }
+            if let Some((db, first)) = sink.get(b) {
+                for ((o, &gg), &av) in db.as_mut_slice().iter_mut().zip(gs).zip(v(a).as_slice()) {
+                    put(o, gg * av, first);
+                }
+            }
+        }
+        Op::Scale(a, s) => {
+            if let Some((da, first)) = sink.get(a) {
+                for (o, &gg) in da.as_mut_slice().iter_mut().zip(gs) {
+                    put(o, gg * s, first);
+                }
+            }
+        }
+        Op::Tanh(a) | Op::Relu(a) | Op::Sigmoid(a) => {
+            if let Some((da, first)) = sink.get(a) {
+                let ys = y.as_slice();
+                let iter = da.as_mut_slice().iter_mut().zip(gs).zip(ys);
+                match node.op {
+                    Op::Tanh(_) => {
+                        iter.for_each(|((o, &gg), &yy)| put(o, gg * (1.0 - yy * yy), first))
+                    }
+                    Op::Relu(_) => iter
+                        .for_each(|((o, &gg), &yy)| put(o, if yy > 0.0 { gg } else { 0.0 }, first)),
+                    _ => iter.for_each(|((o, &gg), &yy)| put(o, gg * yy * (1.0 - yy), first)),
+                }
+            }
+        }
+        Op::Concat { parts } => {
+            let rows = node.rows;
+            let mut r0 = 0;
+            for &p in &vars[parts.range()] {
+                let pr = nodes[p.index()].rows;
+                if let Some((dp, first)) = sink.get(p) {
+                    let dps = dp.as_mut_slice();
+                    for j in 0..node.cols {
+                        for (o, &gg) in dps[j * pr..(j + 1) * pr]
+                            .iter_mut()
+                            .zip(&gs[j * rows + r0..j * rows + r0 + pr])
+                        {
+                            put(o, gg, first);
+                        }
+                    }
+                }
+                r0 += pr;
+            }
+        }
+        Op::Slice { x, start } => {
+            let r = nodes[x.index()].rows;
+            let len = node.rows;
+            if let Some(dx) = sink.get_zeroed(x) {
+                let dxs = dx.as_mut_slice();
+                for j in 0..node.cols {
+                    for (o, &gg) in dxs[j * r + start..j * r + start + len]
+                        .iter_mut()
+                        .zip(&gs[j * len..(j + 1) * len])
+                    {
+                        *o += gg;
+                    }
+                }
+            }
+        }
+        Op::Reshape(x) => {
+            if let Some((dx, first)) = sink.get(x) {
+                for (o, &gg) in dx.as_mut_slice().iter_mut().zip(gs) {
+                    put(o, gg, first);
+                }
+            }
+        }
+        Op::CommMean {
+            h,
+            offsets,
+            senders,
+            weights,
+        } => {
+            let d = node.rows;
+            if let Some(dh) = sink.get_zeroed(h) {
+                let (offs, snd, wts) = (
+                    &u32s[offsets.range()],
+                    &u32s[senders.range()],
+                    &f32s[weights.range()],
+                );
+                let dhs = dh.as_mut_slice();
+                for (r, gc) in gs.chunks_exact(d.max(1)).enumerate() {
+                    for e in offs[r] as usize..offs[r + 1] as usize {
+                        let s = snd[e] as usize;
+                        let w = wts[e];
+                        for (o, &gg) in dhs[s * d..(s + 1) * d].iter_mut().zip(gc) {
+                            *o += w * gg;
+                        }
+                    }
+                }
+            }
+        }
+        Op::LstmGates(pre) => {
+            let r = node.rows;
+            let d = r / 4;
+            if let Some((dp, first)) = sink.get(pre) {
+                let ys = y.as_slice();
+                for ((o, gc), yc) in dp
+                    .as_mut_slice()
+                    .chunks_exact_mut(r.max(1))
+                    .zip(gs.chunks_exact(r.max(1)))
+                    .zip(ys.chunks_exact(r.max(1)))
+                {
+                    for i in 0..3 * d {
+                        put(&mut o[i], gc[i] * yc[i] * (1.0 - yc[i]), first);
+                    }
+                    for i in 3 * d..r {
+                        put(&mut o[i], gc[i] * (1.0 - yc[i] * yc[i]), first);
+                    }
+                }
+            }
+        }
+        Op::LstmCell { gates, c_prev } => {
+            let d = node.rows;
+            let r = 4 * d;
+            let gv = v(gates).as_slice();
+            let cv = v(c_prev).as_slice();
+            if let Some(dg) = sink.get_zeroed(gates) {
+                let dgs = dg.as_mut_slice();
+                for j in 0..node.cols {
+                    for k in 0..d {
+                        let gg = gs[j * d + k];
+                        dgs[j * r + k] += gg * cv[j * d + k];
+                        dgs[j * r + d + k] += gg * gv[j * r + 3 * d + k];
+                        dgs[j * r + 3 * d + k] += gg * gv[j * r + d + k];
+                    }
+                }
+            }
+            if let Some((dc, first)) = sink.get(c_prev) {
+                let dcs = dc.as_mut_slice();
+                for j in 0..node.cols {
+                    for k in 0..d {
+                        put(&mut dcs[j * d + k], gs[j * d + k] * gv[j * r + k], first);
+                    }
+                }
+            }
+        }
+        Op::LstmHidden { gates, c } => {
+            let d = node.rows;
+            let r = 4 * d;
+            let gv = v(gates).as_slice();
+            let cv = v(c).as_slice();
+            if let Some(dg) = sink.get_zeroed(gates) {
+                let dgs = dg.as_mut_slice();
+                for j in 0..node.cols {
+                    for k in 0..d {
+                        dgs[j * r + 2 * d + k] += gs[j * d + k] * fast_tanh(cv[j * d + k]);
+                    }
+                }
+            }
+            if let Some((dc, first)) = sink.get(c) {
+                let dcs = dc.as_mut_slice();
+                for j in 0..node.cols {
+                    for k in 0..d {
+                        let tc = fast_tanh(cv[j * d + k]);
+                        put(
+                            &mut dcs[j * d + k],
+                            gs[j * d + k] * gv[j * r + 2 * d + k] * (1.0 - tc * tc),
+                            first,
+                        );
+                    }
+                }
+            }
+        }
+        Op::LogSoftmax(x) => {
+            let r = node.rows;
+            if let Some((dx, first)) = sink.get(x) {
+                for ((o, gc), yc) in dx
+                    .as_mut_slice()
+                    .chunks_exact_mut(r.max(1))
+                    .zip(gs.chunks_exact(r.max(1)))
+                    .zip(y.as_slice().chunks_exact(r.max(1)))
+                {
+                    let s: f32 = gc.iter().sum();
+                    for ((o, &gg), &yy) in o.iter_mut().zip(gc).zip(yc) {
+                        put(o, gg - yy.exp() * s, first);
+                    }
+                }
+            }
+        }
+        Op::Gather { x, idx } => {
+            let r = nodes[x.index()].rows;
+            if let Some(dx) = sink.get_zeroed(x) {
+                let dxs = dx.as_mut_slice();
+                for (j, &i) in u32s[idx.range()].iter().enumerate() {
+                    dxs[j * r + i as usize] += gs[j];
+                }
+            }
+        }
+        Op::WeightedSum { x, w } => {
+            if let Some((dx, first)) = sink.get(x) {
+                let g0 = gs[0];
+                for (o, &ww) in dx.as_mut_slice().iter_mut().zip(&f32s[w.range()]) {
+                    put(o, g0 * ww, first);
+                }
+            }
+        }
+        Op::SqErr { x, target, w } => {
+            if let Some((dx, first)) = sink.get(x) {
+                let g0 = gs[0];
+                let xv = v(x).as_slice();
+                let it = dx
+                    .as_mut_slice()
+                    .iter_mut()
+                    .zip(xv)
+                    .zip(&f32s[target.range()])
+                    .zip(&f32s[w.range()]);
+                for (((o, &a), &t), &ww) in it {
+                    put(o, g0 * 2.0 * ww * (a - t), first);
+                }
+            }
+        }
+        Op::Sum(x) => {
+            if let Some((dx, first)) = sink.get(x) {
+                let g0 = gs[0];
+                for o in dx.as_mut_slice() {
+                    put(o, g0, first);
+                }
+            }
+        }
+    }
+}

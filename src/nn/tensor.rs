@@ -1,0 +1,207 @@
+//! Matrix storage and the three kernels every op is built from: a safe `sgemm` wrapper, the
+//! rational `tanh`, and buffer reshaping without allocation.
+//!
+//! Layout convention used by the whole crate: **one column per agent**, one row per feature, as
+//! in the paper's column vectors `h_j` (Eq. 1-2). A batch of N agents with d features is a d x N
+//! `DMatrix<f32>` (column-major), so each agent's vector is contiguous: the embedding bag, the
+//! communication mean and the per-agent softmax all read and write contiguous columns.
+//! A linear layer is `Y = W X + b`, with `W` of shape out x in.
+
+use nalgebra::DMatrix;
+
+/// The matrix type of the crate: f32, column-major, features x agents.
+pub type Mat = DMatrix<f32>;
+
+/// Give `m` the shape `rows x cols`, reusing its allocation. The contents are unspecified
+/// (zero where the buffer grew) unless `zero` is set. Reshaping within capacity never allocates,
+/// which is what keeps the training loop allocation-free after its first step.
+pub fn reshape(m: &mut Mat, rows: usize, cols: usize, zero: bool) {
+    if m.nrows() == rows && m.ncols() == cols {
+        if zero {
+            m.fill(0.0);
+        }
+        return;
+    }
+    let mut v: Vec<f32> = std::mem::take(m).data.into();
+    if zero {
+        v.clear();
+    }
+    v.resize(rows * cols, 0.0);
+    *m = Mat::from_vec(rows, cols, v);
+}
+
+/// `c = alpha * op(a) * op(b) + beta * c`, where `op(x)` is `x` or its transpose.
+///
+/// Calls `matrixmultiply::sgemm` directly with strides. nalgebra's `tr_mul` does not use the fast
+/// GEMM (13.5 against 65 GFLOP/s, rust-stack-notes 2.3) and a transposed strided view passed to
+/// nalgebra's `gemm` is unsound for dimensions <= 5 (nalgebra#1616), so every product in the
+/// crate goes through here. With `beta == 0` the previous contents of `c` are never read, so
+/// `c` may hold garbage: backward passes use that to write a gradient's first contribution
+/// without zeroing the buffer first.
+pub fn gemm(c: &mut Mat, alpha: f32, a: &Mat, ta: bool, b: &Mat, tb: bool, beta: f32) {
+    let (m, k) = if ta {
+        (a.ncols(), a.nrows())
+    } else {
+        (a.nrows(), a.ncols())
+    };
+    let (k2, n) = if tb {
+        (b.ncols(), b.nrows())
+    } else {
+        (b.nrows(), b.ncols())
+    };
+    assert_eq!(k, k2, "gemm: inner dimensions differ");
+    assert_eq!((c.nrows(), c.ncols()), (m, n), "gemm: output shape");
+    if m == 0 || n == 0 {
+        return;
+    }
+    if k == 0 {
+        if beta == 0.0 {
+            c.fill(0.0);
+        } else {
+            *c *= beta;
+        }
+        return;
+    }
+    // Column-major: element (i, j) sits at i + j * nrows, so row stride 1, column stride nrows.
+    let (rsa, csa) = if ta {
+        (a.nrows() as isize, 1)
+    } else {
+        (1, a.nrows() as isize)
+    };
+    let (rsb, csb) = if tb {
+        (b.nrows() as isize, 1)
+    } else {
+        (1, b.nrows() as isize)
+    };
+    let rsc = 1isize;
+    let csc = c.nrows() as isize;
+    #[allow(unsafe_code)]
+    // SAFETY: the shapes were checked above, so every index sgemm forms from (m, k, n) and the
+    // strides lies inside the three buffers; `c` is borrowed mutably and cannot alias `a` or `b`.
+    unsafe {
+        matrixmultiply::sgemm(
+            m,
+            k,
+            n,
+            alpha,
+            a.as_ptr(),
+            rsa,
+            csa,
+            b.as_ptr(),
+            rsb,
+            csb,
+            beta,
+            c.as_mut_ptr(),
+            rsc,
+            csc,
+        );
+    }
+}
+
+/// tanh as a clamped 13/6 rational function (the coefficients of Eigen's fast tanh).
+///
+/// Max abs error about 3e-7 on [-10, 10], and 7x faster than libm's `tanhf` (rust-stack-notes
+/// 2.4), which would otherwise take 40% of a training step. Written with plain `a * b + c`:
+/// `f32::mul_add` is a software call on the default target.
+#[inline(always)]
+pub fn fast_tanh(x: f32) -> f32 {
+    const CLAMP: f32 = 7.905_311;
+    let x = x.clamp(-CLAMP, CLAMP);
+    if x.abs() < 4e-4 {
+        return x;
+    }
+    const A1: f32 = 4.893_524_6e-3;
+    const A3: f32 = 6.372_619_3e-4;
+    const A5: f32 = 1.485_722_4e-5;
+    const A7: f32 = 5.122_297e-8;
+    const A9: f32 = -8.604_672e-11;
+    const A11: f32 = 2.000_188e-13;
+    const A13: f32 = -2.760_768_5e-16;
+    const B0: f32 = 4.893_525e-3;
+    const B2: f32 = 2.268_434_7e-3;
+    const B4: f32 = 1.185_347_1e-4;
+    const B6: f32 = 1.198_258_4e-6;
+    let x2 = x * x;
+    let mut p = x2 * A13 + A11;
+    p = p * x2 + A9;
+    p = p * x2 + A7;
+    p = p * x2 + A5;
+    p = p * x2 + A3;
+    p = p * x2 + A1;
+    p *= x;
+    let mut q = x2 * B6 + B4;
+    q = q * x2 + B2;
+    q = q * x2 + B0;
+    p / q
+}
+
+/// The logistic sigmoid through the same rational tanh: sigma(x) = (1 + tanh(x / 2)) / 2.
+#[inline(always)]
+pub fn fast_sigmoid(x: f32) -> f32 {
+    0.5 * fast_tanh(0.5 * x) + 0.5
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn fast_tanh_matches_libm() {
+        let mut worst = 0.0f32;
+        let mut x = -12.0f32;
+        while x < 12.0 {
+            worst = worst.max((fast_tanh(x) - x.tanh()).abs());
+            x += 1e-3;
+        }
+        assert!(worst < 1e-6, "worst abs error {worst}");
+        assert!((fast_sigmoid(0.3) - 1.0 / (1.0 + (-0.3f32).exp())).abs() < 1e-6);
+    }
+
+    fn naive(a: &Mat, ta: bool, b: &Mat, tb: bool) -> Mat {
+        let a = if ta { a.transpose() } else { a.clone() };
+        let b = if tb { b.transpose() } else { b.clone() };
+        &a * &b
+    }
+
+    #[test]
+    fn gemm_all_transposes_including_tiny_dims() {
+        // Small dimensions (<= 5) are exactly where nalgebra's strided gemm is unsound.
+        for &(m, k, n) in &[(2, 3, 4), (1, 7, 1), (5, 5, 5), (13, 2, 9), (50, 50, 31)] {
+            for ta in [false, true] {
+                for tb in [false, true] {
+                    let a = if ta {
+                        Mat::from_fn(k, m, |i, j| (i * 7 + j * 3) as f32 * 0.01 - 0.2)
+                    } else {
+                        Mat::from_fn(m, k, |i, j| (i * 7 + j * 3) as f32 * 0.01 - 0.2)
+                    };
+                    let b = if tb {
+                        Mat::from_fn(n, k, |i, j| (i + 2 * j) as f32 * 0.02 - 0.1)
+                    } else {
+                        Mat::from_fn(k, n, |i, j| (i + 2 * j) as f32 * 0.02 - 0.1)
+                    };
+                    let want = naive(&a, ta, &b, tb);
+                    let mut c = Mat::from_element(m, n, f32::NAN);
+                    gemm(&mut c, 1.0, &a, ta, &b, tb, 0.0);
+                    assert!(
+                        (&c - &want).abs().max() < 1e-5,
+                        "beta=0 m{m} k{k} n{n} ta{ta} tb{tb}"
+                    );
+                    gemm(&mut c, 2.0, &a, ta, &b, tb, 1.0);
+                    assert!((&c - &want * 3.0).abs().max() < 1e-4);
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn reshape_reuses_allocation() {
+        let mut m = Mat::zeros(10, 10);
+        let p = m.as_ptr();
+        reshape(&mut m, 5, 4, true);
+        assert_eq!(m.shape(), (5, 4));
+        assert_eq!(m.as_ptr(), p);
+        assert!(m.iter().all(|&v| v == 0.0));
+        reshape(&mut m, 10, 10, false);
+        assert_eq!(m.as_ptr(), p);
+    }
+}
