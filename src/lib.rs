@@ -3,4 +3,5 @@
 //!
 //! Dependencies run one way: [`nn`] <- [`model`] <- [`train`]; [`envs`] depends on nothing above.
 
+pub mod model;
 pub mod nn;

@@ -1,0 +1,495 @@
+//! The controller Phi: maps the observations of J agents to per-agent action distributions and
+//! a scalar baseline per agent, with communication between them (paper section 2).
+//!
+//! One forward call is one environment step. Columns are agents; which columns a call holds
+//! (only the alive agents, or every slot) is the caller's choice, told by
+//! [`Controller::needs_all_slots`]: the feed-forward CommNet can skip dead agents entirely, while
+//! recurrent modules keep evolving the state of inactive slots (notes 3.2, point 5) and the
+//! fully-connected baseline has a fixed slot order.
+
+use super::config::{MlpCell, ModelKind, ModelSpec, ModuleKind, Nonlin};
+use crate::nn::{CommGraph, Graph, Mat, ParamId, Params, Var};
+use rand::Rng;
+
+/// One step's inputs for the columns of a forward call.
+pub struct StepBatch<'a> {
+    /// Sparse observations: column j's active input indices are `idx[offsets[j]..offsets[j+1]]`.
+    pub offsets: &'a [u32],
+    pub idx: &'a [u32],
+    /// Slot index of each column (used by the fully-connected baseline's per-slot weights).
+    pub slots: &'a [u32],
+    /// Who hears whom. For MLP modules, this step's graph; for recurrent modules the previous
+    /// step's (the message arrives one step late, notes 3.2 "Timing").
+    pub graph: &'a CommGraph,
+    /// Number of episodes; with every slot present the columns are `episodes x n_slots`.
+    pub episodes: usize,
+}
+
+impl StepBatch<'_> {
+    pub fn n(&self) -> usize {
+        self.offsets.len().saturating_sub(1)
+    }
+}
+
+/// State carried across time steps by recurrent modules (and the discrete words in flight).
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Carry {
+    pub h: Option<Var>,
+    pub c: Option<Var>,
+}
+
+/// A discrete-communication choice at one hop: its log-probabilities and the sampled words.
+#[derive(Clone, Debug)]
+pub struct WordChoice {
+    pub log_probs: Var,
+    pub words: Vec<u32>,
+}
+
+/// Outputs of one step.
+#[derive(Clone, Debug)]
+pub struct StepOutput {
+    /// Log-probabilities per action head, each n_actions x N.
+    pub log_probs: Vec<Var>,
+    /// Baseline b(s), 1 x N.
+    pub baseline: Var,
+    /// Final hidden state h^K, d x N.
+    pub hidden: Var,
+    /// The outgoing communication vector of each hop that sends one, d x N (C h + b_C for the
+    /// linear cell, raw h for LSTM and the deep cell): what the interpretation analysis records.
+    pub messages: Vec<Var>,
+    /// Discrete words sampled at each hop (discrete baseline only).
+    pub words: Vec<WordChoice>,
+    /// State for the next step (recurrent modules).
+    pub carry: Carry,
+}
+
+/// Parameter ids of one module f^i.
+#[derive(Clone, Debug)]
+struct HopParams {
+    /// Hidden-to-hidden W (linear cell / RNN / LSTM).
+    w: Option<(ParamId, ParamId)>,
+    /// Message matrix C and its bias (CommNet).
+    c: Option<(ParamId, ParamId)>,
+    /// Fully-connected baseline's T over the whole episode state.
+    t: Option<ParamId>,
+    /// Layers of the deep cell.
+    deep: Vec<(ParamId, ParamId)>,
+}
+
+/// The controller: a validated spec and its parameters.
+#[derive(Clone, Debug)]
+pub struct Controller {
+    pub spec: ModelSpec,
+    pub params: Params,
+    enc: (ParamId, Option<ParamId>),
+    hops: Vec<HopParams>,
+    heads: Vec<(ParamId, ParamId)>,
+    baseline: (ParamId, ParamId),
+    talk: Option<(ParamId, ParamId, ParamId)>,
+}
+
+impl Controller {
+    /// Build and initialise every parameter from N(0, init_std^2) (notes 3.3).
+    pub fn new(spec: ModelSpec, rng: &mut impl Rng) -> Self {
+        let cfg = &spec.cfg;
+        let task = &spec.task;
+        let d = cfg.hidden;
+        let std = cfg.init_std;
+        let lstm = cfg.module == ModuleKind::Lstm;
+        let gate = if lstm { 4 } else { 1 };
+        let fc = cfg.kind == ModelKind::FullyConnected;
+        let deep = matches!(cfg.mlp_cell, MlpCell::Deep { .. }) && cfg.module == ModuleKind::Mlp;
+        let mut p = Params::new();
+        // The fully-connected baseline gives each slot its own encoder by offsetting word indices.
+        let enc_vocab = if fc {
+            task.input_dim * task.n_slots
+        } else {
+            task.input_dim
+        };
+        let enc_out = if deep { d } else { gate * d };
+        let enc = p.add_normal("enc", enc_out, enc_vocab, std, rng);
+        let enc_b = if deep {
+            None
+        } else {
+            Some(p.add_normal("enc_b", enc_out, 1, std, rng))
+        };
+        let n_modules = match cfg.module {
+            ModuleKind::Mlp if cfg.share_hops && !deep => 1,
+            ModuleKind::Mlp => cfg.hops,
+            _ => 1,
+        };
+        let mut hops = Vec::new();
+        for k in 0..n_modules {
+            let mut hp = HopParams {
+                w: None,
+                c: None,
+                t: None,
+                deep: Vec::new(),
+            };
+            if let MlpCell::Deep { depth } = cfg.mlp_cell
+                && deep
+            {
+                for l in 0..depth {
+                    let out = if l + 1 == depth { d } else { 3 * d };
+                    hp.deep.push((
+                        p.add_normal(&format!("f{k}_l{l}"), out, 3 * d, std, rng),
+                        p.add_normal(&format!("f{k}_l{l}_b"), out, 1, std, rng),
+                    ));
+                }
+            } else {
+                hp.w = Some((
+                    p.add_normal(&format!("w{k}"), gate * d, d, std, rng),
+                    p.add_normal(&format!("w{k}_b"), gate * d, 1, std, rng),
+                ));
+                match cfg.kind {
+                    ModelKind::CommNet => {
+                        hp.c = Some((
+                            p.add_normal(&format!("c{k}"), gate * d, d, std, rng),
+                            p.add_normal(&format!("c{k}_b"), gate * d, 1, std, rng),
+                        ));
+                    }
+                    ModelKind::FullyConnected => {
+                        let jd = task.n_slots * d;
+                        hp.t = Some(p.add_normal(&format!("t{k}"), gate * jd, jd, std, rng));
+                    }
+                    _ => {}
+                }
+            }
+            hops.push(hp);
+        }
+        let heads = task
+            .action_heads
+            .iter()
+            .enumerate()
+            .map(|(i, &n)| {
+                (
+                    p.add_normal(&format!("head{i}"), n, d, std, rng),
+                    p.add_normal(&format!("head{i}_b"), n, 1, std, rng),
+                )
+            })
+            .collect();
+        let baseline = (
+            p.add_normal("baseline", 1, d, std, rng),
+            p.add_normal("baseline_b", 1, 1, std, rng),
+        );
+        let talk = (cfg.kind == ModelKind::Discrete).then(|| {
+            (
+                p.add_normal("talk_in", gate * d, cfg.comm_words, std, rng),
+                p.add_normal("talk_out", cfg.comm_words, d, std, rng),
+                p.add_normal("talk_out_b", cfg.comm_words, 1, std, rng),
+            )
+        });
+        Self {
+            spec,
+            params: p,
+            enc: (enc, enc_b),
+            hops,
+            heads,
+            baseline,
+            talk,
+        }
+    }
+
+    /// Whether a forward call must hold every slot of every episode, in slot order.
+    pub fn needs_all_slots(&self) -> bool {
+        self.spec.cfg.module != ModuleKind::Mlp || self.spec.cfg.kind == ModelKind::FullyConnected
+    }
+
+    /// Whether the communication of step t uses the graph of step t - 1 (recurrent modules).
+    pub fn comm_is_delayed(&self) -> bool {
+        self.spec.cfg.module != ModuleKind::Mlp
+    }
+
+    pub fn hidden(&self) -> usize {
+        self.spec.cfg.hidden
+    }
+
+    fn act(&self, g: &mut Graph, x: Var) -> Var {
+        match self.spec.cfg.nonlin {
+            Nonlin::Tanh => g.tanh(x),
+            Nonlin::Relu => g.relu(x),
+        }
+    }
+
+    fn module(&self, hop: usize) -> &HopParams {
+        &self.hops[hop.min(self.hops.len() - 1)]
+    }
+
+    /// Encoder term E x + b_E as an embedding bag (the fully-connected baseline offsets each
+    /// slot's words into its own block of the table).
+    fn encode(&self, g: &mut Graph, b: &StepBatch, idx_buf: &mut Vec<u32>) -> Var {
+        let enc = g.param(self.enc.0);
+        let enc_b = self.enc.1.map(|p| g.param(p));
+        if self.spec.cfg.kind == ModelKind::FullyConnected {
+            let v = self.spec.task.input_dim as u32;
+            idx_buf.clear();
+            for j in 0..b.n() {
+                let off = b.slots[j] * v;
+                idx_buf.extend(
+                    b.idx[b.offsets[j] as usize..b.offsets[j + 1] as usize]
+                        .iter()
+                        .map(|&k| k + off),
+                );
+            }
+            g.embed_bag(enc, enc_b, b.offsets, idx_buf)
+        } else {
+            g.embed_bag(enc, enc_b, b.offsets, b.idx)
+        }
+    }
+
+    /// The fully-connected baseline's T h over each episode's concatenated slots.
+    fn full_t(&self, g: &mut Graph, t: ParamId, h: Var, episodes: usize) -> Var {
+        let (d, n) = g.value(h).shape();
+        let jd = d * self.spec.task.n_slots;
+        assert_eq!(
+            n,
+            episodes * self.spec.task.n_slots,
+            "fully-connected: every slot must be present"
+        );
+        let hh = g.reshape(h, jd, episodes);
+        let tp = g.param(t);
+        let th = g.linear(hh, tp, None);
+        let rows = g.value(th).nrows() / self.spec.task.n_slots;
+        g.reshape(th, rows, n)
+    }
+
+    /// Bag of the distinct words heard by each receiver (the OR of Eq. 5).
+    fn heard_words(graph: &CommGraph, words: &[u32], offsets: &mut Vec<u32>, idx: &mut Vec<u32>) {
+        offsets.clear();
+        idx.clear();
+        offsets.push(0);
+        for r in 0..graph.n_receivers() {
+            let start = idx.len();
+            for e in graph.offsets[r] as usize..graph.offsets[r + 1] as usize {
+                let w = words[graph.senders[e] as usize];
+                if !idx[start..].contains(&w) {
+                    idx.push(w);
+                }
+            }
+            offsets.push(idx.len() as u32);
+        }
+    }
+
+    fn sample_words(
+        &self,
+        g: &mut Graph,
+        h: Var,
+        sample: &mut dyn FnMut(usize, &[f32]) -> u32,
+    ) -> WordChoice {
+        let (_, out_w, out_b) = self.talk.expect("discrete model has talk parameters");
+        let (w, b) = (g.param(out_w), g.param(out_b));
+        let logits = g.linear(h, w, Some(b));
+        let lp = g.log_softmax(logits);
+        let m = g.value(lp);
+        let k = m.nrows();
+        let words = (0..m.ncols())
+            .map(|j| sample(j, &m.as_slice()[j * k..(j + 1) * k]))
+            .collect();
+        WordChoice {
+            log_probs: lp,
+            words,
+        }
+    }
+
+    fn talk_term(
+        &self,
+        g: &mut Graph,
+        graph: &CommGraph,
+        words: &[u32],
+        scratch: &mut Scratch,
+    ) -> Var {
+        let (inp, _, _) = self.talk.expect("discrete model has talk parameters");
+        Self::heard_words(
+            graph,
+            words,
+            &mut scratch.word_offsets,
+            &mut scratch.word_idx,
+        );
+        let t = g.param(inp);
+        g.embed_bag(t, None, &scratch.word_offsets, &scratch.word_idx)
+    }
+
+    /// One environment step. `carry` is the previous step's state (recurrent modules), `prev_words`
+    /// the words sent at the previous step (recurrent discrete baseline). `sample(column, log_probs)`
+    /// draws a discrete word for a column; it is only called by the discrete baseline.
+    pub fn step(
+        &self,
+        g: &mut Graph,
+        b: &StepBatch,
+        carry: Carry,
+        prev_words: Option<&[u32]>,
+        scratch: &mut Scratch,
+        sample: &mut dyn FnMut(usize, &[f32]) -> u32,
+    ) -> StepOutput {
+        let cfg = &self.spec.cfg;
+        let n = b.n();
+        let d = cfg.hidden;
+        let mut messages = Vec::new();
+        let mut words = Vec::new();
+        let mut out_carry = Carry::default();
+        let h = match (cfg.module, cfg.mlp_cell) {
+            (ModuleKind::Mlp, MlpCell::Deep { .. }) => {
+                self.deep_forward(g, b, &mut messages, scratch)
+            }
+            (ModuleKind::Mlp, MlpCell::Linear) => {
+                let ex = self.encode(g, b, &mut scratch.idx);
+                let mut h: Option<Var> = None;
+                for hop in 0..cfg.hops {
+                    let m = self.module(hop);
+                    let (w, wb) = m.w.expect("linear cell has W");
+                    let wb = g.param(wb);
+                    let mut pre = match h {
+                        // The first pass sees h = 0 and no communication: sigma(E x + b_E + b_W).
+                        None => g.add_bias(ex, wb),
+                        Some(h) => {
+                            let w = g.param(w);
+                            let wh = g.linear(h, w, Some(wb));
+                            let mut pre = g.add(ex, wh);
+                            if let Some((c, cb)) = m.c {
+                                let (c, cb) = (g.param(c), g.param(cb));
+                                let msg = g.linear(h, c, Some(cb));
+                                messages.push(msg);
+                                let heard = g.comm(msg, b.graph);
+                                pre = g.add(pre, heard);
+                            }
+                            if let Some(t) = m.t {
+                                let th = self.full_t(g, t, h, b.episodes);
+                                pre = g.add(pre, th);
+                            }
+                            if let Some(prev) = words.last() {
+                                let prev: &WordChoice = prev;
+                                let ws = prev.words.clone();
+                                let heard = self.talk_term(g, b.graph, &ws, scratch);
+                                pre = g.add(pre, heard);
+                            }
+                            pre
+                        }
+                    };
+                    pre = self.act(g, pre);
+                    h = Some(pre);
+                    if self.talk.is_some() && hop + 1 < cfg.hops {
+                        words.push(self.sample_words(g, pre, sample));
+                    }
+                }
+                h.expect("hops >= 1")
+            }
+            (ModuleKind::Rnn, _) | (ModuleKind::Lstm, _) => {
+                let lstm = cfg.module == ModuleKind::Lstm;
+                let ex = self.encode(g, b, &mut scratch.idx);
+                let h_prev = carry.h.unwrap_or_else(|| g.constant(d, n, cfg.init_hidden));
+                let m = self.module(0);
+                let (w, wb) = m.w.expect("recurrent cell has W");
+                let (w, wb) = (g.param(w), g.param(wb));
+                let wh = g.linear(h_prev, w, Some(wb));
+                let mut pre = g.add(ex, wh);
+                if let Some((c, cb)) = m.c {
+                    let (c, cb) = (g.param(c), g.param(cb));
+                    if lstm {
+                        // Receiver side: agents send raw h; C4 and its bias apply after the mean,
+                        // so the bias is present even without neighbours (notes 3.2).
+                        messages.push(h_prev);
+                        let heard = g.comm(h_prev, b.graph);
+                        let ch = g.linear(heard, c, Some(cb));
+                        pre = g.add(pre, ch);
+                    } else {
+                        let msg = g.linear(h_prev, c, Some(cb));
+                        messages.push(msg);
+                        let heard = g.comm(msg, b.graph);
+                        pre = g.add(pre, heard);
+                    }
+                }
+                if let Some(t) = m.t {
+                    let th = self.full_t(g, t, h_prev, b.episodes);
+                    pre = g.add(pre, th);
+                }
+                if let Some(pw) = prev_words {
+                    let heard = self.talk_term(g, b.graph, pw, scratch);
+                    pre = g.add(pre, heard);
+                }
+                let h = if lstm {
+                    let c_prev = carry.c.unwrap_or_else(|| g.constant(d, n, cfg.init_hidden));
+                    let gates = g.lstm_gates(pre);
+                    let c = g.lstm_cell(gates, c_prev);
+                    out_carry.c = Some(c);
+                    let tc = g.lstm_hidden(gates, c);
+                    // The LSTM's own nonlinearity: h = sigma(c) * o with sigma = tanh.
+                    tc
+                } else {
+                    self.act(g, pre)
+                };
+                out_carry.h = Some(h);
+                if self.talk.is_some() {
+                    words.push(self.sample_words(g, h, sample));
+                }
+                h
+            }
+        };
+        let log_probs = self
+            .heads
+            .iter()
+            .map(|&(w, bb)| {
+                let (w, bb) = (g.param(w), g.param(bb));
+                let logits = g.linear(h, w, Some(bb));
+                g.log_softmax(logits)
+            })
+            .collect();
+        let (bw, bb) = (g.param(self.baseline.0), g.param(self.baseline.1));
+        let baseline = g.linear(h, bw, Some(bb));
+        StepOutput {
+            log_probs,
+            baseline,
+            hidden: h,
+            messages,
+            words,
+            carry: out_carry,
+        }
+    }
+
+    /// The lever model's deep cell (notes 3.4): state [h0, h, c] with h = c = 0 at the start,
+    /// f^i a ReLU net on the concatenation, c the raw mean of the others' h between passes.
+    fn deep_forward(
+        &self,
+        g: &mut Graph,
+        b: &StepBatch,
+        messages: &mut Vec<Var>,
+        scratch: &mut Scratch,
+    ) -> Var {
+        let cfg = &self.spec.cfg;
+        let n = b.n();
+        let d = cfg.hidden;
+        let h0 = self.encode(g, b, &mut scratch.idx);
+        let mut h = g.zeros(d, n);
+        let mut c = h;
+        for hop in 0..cfg.hops {
+            let m = self.module(hop);
+            let mut x = g.concat(&[h0, h, c]);
+            for (l, &(w, bb)) in m.deep.iter().enumerate() {
+                let (w, bb) = (g.param(w), g.param(bb));
+                x = g.linear(x, w, Some(bb));
+                if l + 1 < m.deep.len() {
+                    x = g.relu(x);
+                }
+            }
+            h = x;
+            if hop + 1 < cfg.hops && cfg.kind == ModelKind::CommNet {
+                messages.push(h);
+                c = g.comm(h, b.graph);
+            }
+        }
+        h
+    }
+}
+
+/// Reusable buffers of a forward pass (one per thread).
+#[derive(Default)]
+pub struct Scratch {
+    idx: Vec<u32>,
+    word_offsets: Vec<u32>,
+    word_idx: Vec<u32>,
+}
+
+/// Copy a matrix column (one agent's vector) out of a value, for recording.
+pub fn column(m: &Mat, j: usize) -> &[f32] {
+    let r = m.nrows();
+    &m.as_slice()[j * r..(j + 1) * r]
+}
