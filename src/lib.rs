@@ -5,3 +5,7 @@
 
 pub mod model;
 pub mod nn;
+pub mod envs;
+pub mod train;
+pub mod runs;
+pub mod session;

@@ -1,1 +1,18 @@
-fn main() {}
+//! `commnet`: the binary. Argument parsing and dispatch only; the work lives in the library.
+
+mod cli;
+
+use clap::Parser;
+use cli::{Cli, Command};
+
+fn main() -> anyhow::Result<()> {
+    let cli = Cli::parse();
+    match &cli.command {
+        None => cli::commands::train(&cli.dir, &cli::TrainArgs { preset: None, sets: vec![], seed: None, threads: None, resume: None, quiet: false }),
+        Some(Command::Train(a)) => cli::commands::train(&cli.dir, a),
+        Some(Command::Eval(a)) => cli::commands::eval(&cli.dir, a),
+        Some(Command::Runs) => cli::commands::runs(&cli.dir),
+        Some(Command::Presets) => cli::commands::list_presets(),
+        Some(Command::Bench(a)) => cli::bench::run(a),
+    }
+}

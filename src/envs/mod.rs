@@ -51,4 +51,22 @@ pub trait Env: Send {
     fn success(&self) -> bool;
     /// Set the curriculum hardness h in [0, 1] (notes 4.6); a no-op for tasks without one.
     fn set_curriculum(&mut self, _h: f64) {}
+    /// The task's headline score of the finished episode (levers: the code's
+    /// (distinct - 1)/(m - 1); by default 1 for a success, 0 otherwise).
+    fn score(&self) -> f64 {
+        self.success() as u8 as f64
+    }
+    /// The paper text's version of the score where it differs (levers: distinct / m).
+    fn paper_score(&self) -> f64 {
+        self.score()
+    }
+    /// Supervised targets, one action per slot, for tasks that have them (levers: ID ranks).
+    /// Returns `false` when the task has none.
+    fn supervised_targets(&self, _out: &mut Vec<u32>) -> bool {
+        false
+    }
+    /// The current curriculum value shown in metrics (traffic: p_arrive); `None` without one.
+    fn curriculum_value(&self) -> Option<f64> {
+        None
+    }
 }

@@ -52,6 +52,18 @@ pub enum Nonlin {
     Relu,
 }
 
+/// How parameters are initialised.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Init {
+    /// Every parameter from N(0, init_std^2), biases included (the paper; the traffic and combat
+    /// code, notes 3.3).
+    Normal,
+    /// Torch's defaults, as the lever code ran (notes 3.4): linear layers uniform in
+    /// +-1/sqrt(fan_in), the lookup table N(0, 1).
+    TorchDefault,
+}
+
 /// Everything that shapes the controller.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -69,6 +81,7 @@ pub struct ModelConfig {
     pub comm_range: Option<u32>,
     pub nonlin: Nonlin,
     pub mlp_cell: MlpCell,
+    pub init: Init,
     /// Standard deviation of the N(0, std^2) initialisation of every parameter (0.2).
     pub init_std: f32,
     /// Initial h (and c) of recurrent modules (`--init_hid 0.1`).
@@ -88,6 +101,7 @@ impl Default for ModelConfig {
             comm_range: None,
             nonlin: Nonlin::Tanh,
             mlp_cell: MlpCell::Linear,
+            init: Init::Normal,
             init_std: 0.2,
             init_hidden: 0.1,
             comm_words: 10,

@@ -7,9 +7,9 @@
 //! recurrent modules keep evolving the state of inactive slots (notes 3.2, point 5) and the
 //! fully-connected baseline has a fixed slot order.
 
-use super::config::{MlpCell, ModelKind, ModelSpec, ModuleKind, Nonlin};
+use super::config::{Init, MlpCell, ModelKind, ModelSpec, ModuleKind, Nonlin};
 use crate::nn::{CommGraph, Graph, Mat, ParamId, Params, Var};
-use rand::Rng;
+use rand::{Rng, RngExt};
 
 /// One step's inputs for the columns of a forward call.
 pub struct StepBatch<'a> {
@@ -100,6 +100,19 @@ impl Controller {
         let fc = cfg.kind == ModelKind::FullyConnected;
         let deep = matches!(cfg.mlp_cell, MlpCell::Deep { .. }) && cfg.module == ModuleKind::Mlp;
         let mut p = Params::new();
+        let init_kind = cfg.init;
+        // Weights (out x in) and biases (out x 1): fan_in = the weight's column count.
+        let mut add = |p: &mut Params, name: &str, rows: usize, cols: usize, fan_in: usize, lut: bool| -> ParamId {
+            match init_kind {
+                Init::Normal => p.add_normal(name, rows, cols, std, rng),
+                Init::TorchDefault if lut => p.add_normal(name, rows, cols, 1.0, rng),
+                Init::TorchDefault => {
+                    let a = 1.0 / (fan_in.max(1) as f32).sqrt();
+                    let m = Mat::from_fn(rows, cols, |_, _| rng.random_range(-a..a));
+                    p.add(name, m)
+                }
+            }
+        };
         // The fully-connected baseline gives each slot its own encoder by offsetting word indices.
         let enc_vocab = if fc {
             task.input_dim * task.n_slots
@@ -107,12 +120,8 @@ impl Controller {
             task.input_dim
         };
         let enc_out = if deep { d } else { gate * d };
-        let enc = p.add_normal("enc", enc_out, enc_vocab, std, rng);
-        let enc_b = if deep {
-            None
-        } else {
-            Some(p.add_normal("enc_b", enc_out, 1, std, rng))
-        };
+        let enc = add(&mut p, "enc", enc_out, enc_vocab, enc_vocab, deep);
+        let enc_b = if deep { None } else { Some(add(&mut p, "enc_b", enc_out, 1, enc_vocab, false)) };
         let n_modules = match cfg.module {
             ModuleKind::Mlp if cfg.share_hops && !deep => 1,
             ModuleKind::Mlp => cfg.hops,
@@ -132,53 +141,45 @@ impl Controller {
                 for l in 0..depth {
                     let out = if l + 1 == depth { d } else { 3 * d };
                     hp.deep.push((
-                        p.add_normal(&format!("f{k}_l{l}"), out, 3 * d, std, rng),
-                        p.add_normal(&format!("f{k}_l{l}_b"), out, 1, std, rng),
+                        add(&mut p, &format!("f{k}_l{l}"), out, 3 * d, 3 * d, false),
+                        add(&mut p, &format!("f{k}_l{l}_b"), out, 1, 3 * d, false),
                     ));
                 }
             } else {
                 hp.w = Some((
-                    p.add_normal(&format!("w{k}"), gate * d, d, std, rng),
-                    p.add_normal(&format!("w{k}_b"), gate * d, 1, std, rng),
+                    add(&mut p, &format!("w{k}"), gate * d, d, d, false),
+                    add(&mut p, &format!("w{k}_b"), gate * d, 1, d, false),
                 ));
                 match cfg.kind {
                     ModelKind::CommNet => {
                         hp.c = Some((
-                            p.add_normal(&format!("c{k}"), gate * d, d, std, rng),
-                            p.add_normal(&format!("c{k}_b"), gate * d, 1, std, rng),
+                            add(&mut p, &format!("c{k}"), gate * d, d, d, false),
+                            add(&mut p, &format!("c{k}_b"), gate * d, 1, d, false),
                         ));
                     }
                     ModelKind::FullyConnected => {
                         let jd = task.n_slots * d;
-                        hp.t = Some(p.add_normal(&format!("t{k}"), gate * jd, jd, std, rng));
+                        hp.t = Some(add(&mut p, &format!("t{k}"), gate * jd, jd, jd, false));
                     }
                     _ => {}
                 }
             }
             hops.push(hp);
         }
-        let heads = task
-            .action_heads
-            .iter()
-            .enumerate()
-            .map(|(i, &n)| {
-                (
-                    p.add_normal(&format!("head{i}"), n, d, std, rng),
-                    p.add_normal(&format!("head{i}_b"), n, 1, std, rng),
-                )
-            })
-            .collect();
-        let baseline = (
-            p.add_normal("baseline", 1, d, std, rng),
-            p.add_normal("baseline_b", 1, 1, std, rng),
-        );
-        let talk = (cfg.kind == ModelKind::Discrete).then(|| {
-            (
-                p.add_normal("talk_in", gate * d, cfg.comm_words, std, rng),
-                p.add_normal("talk_out", cfg.comm_words, d, std, rng),
-                p.add_normal("talk_out_b", cfg.comm_words, 1, std, rng),
-            )
-        });
+        let mut heads = Vec::new();
+        for (i, &n) in task.action_heads.iter().enumerate() {
+            heads.push((add(&mut p, &format!("head{i}"), n, d, d, false), add(&mut p, &format!("head{i}_b"), n, 1, d, false)));
+        }
+        let baseline = (add(&mut p, "baseline", 1, d, d, false), add(&mut p, "baseline_b", 1, 1, d, false));
+        let talk = if cfg.kind == ModelKind::Discrete {
+            Some((
+                add(&mut p, "talk_in", gate * d, cfg.comm_words, cfg.comm_words, false),
+                add(&mut p, "talk_out", cfg.comm_words, d, d, false),
+                add(&mut p, "talk_out_b", cfg.comm_words, 1, d, false),
+            ))
+        } else {
+            None
+        };
         Self {
             spec,
             params: p,

@@ -5,7 +5,7 @@ pub mod params;
 pub mod tape;
 pub mod tensor;
 
-pub use optim::{Adam, Optimizer, RmsProp, clip_global_norm};
+pub use optim::{Adam, Optimizer, RmsProp, Sgd, clip_global_norm, global_norm};
 pub use params::{ParamId, Params};
 pub use tape::{CommGraph, Graph, Tape, Var};
 pub use tensor::{Mat, gemm};

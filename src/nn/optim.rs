@@ -179,6 +179,63 @@ impl Optimizer for Adam {
     }
 }
 
+/// Plain SGD with the lever code's annealing (notes 4.7): lr_s = lr A / (s - 1 + A) for the s-th
+/// step, floored at 1e-5 lr. `anneal = 0` keeps the rate constant.
+#[derive(Clone, Debug)]
+pub struct Sgd {
+    pub lr: f32,
+    pub anneal: f32,
+    steps: u64,
+}
+
+impl Sgd {
+    pub fn new(lr: f32, anneal: f32) -> Self {
+        Self { lr, anneal, steps: 0 }
+    }
+
+    /// The rate of the next step.
+    pub fn current_rate(&self) -> f32 {
+        if self.anneal <= 0.0 {
+            return self.lr;
+        }
+        let a = self.anneal as f64;
+        ((self.lr as f64 * a / (self.steps as f64 + a)) as f32).max(1e-5 * self.lr)
+    }
+}
+
+impl Optimizer for Sgd {
+    fn step(&mut self, params: &mut Params, grads: &[Mat]) {
+        let lr = self.current_rate();
+        for (p, g) in params.values_mut().iter_mut().zip(grads) {
+            for (p, &g) in p.as_mut_slice().iter_mut().zip(g.as_slice()) {
+                *p -= lr * g;
+            }
+        }
+        self.steps += 1;
+    }
+
+    fn state(&self) -> Vec<&Mat> {
+        Vec::new()
+    }
+
+    fn load_state(&mut self, state: Vec<Mat>, steps: u64) -> bool {
+        self.steps = steps;
+        state.is_empty()
+    }
+
+    fn steps(&self) -> u64 {
+        self.steps
+    }
+
+    fn learning_rate(&self) -> f32 {
+        self.lr
+    }
+
+    fn set_learning_rate(&mut self, lr: f32) {
+        self.lr = lr;
+    }
+}
+
 /// The global L2 norm of a gradient set.
 pub fn global_norm(grads: &[Mat]) -> f32 {
     grads

@@ -1,0 +1,157 @@
+//! `commnet bench`: figures a reader can compare across machines and commits.
+//!
+//! 1. Model forward+backward of CommNet-MLP on the shapes of rust-stack-notes 2.1 (288 episodes
+//!    x 10 agents, hidden 50, input 100, K = 2 exchanges), on 1 and 2 threads, as agent-rows per
+//!    second and milliseconds per step, with the ratio to the hand-fused nalgebra figures the
+//!    notes measured on this machine kind (4.25 ms on 1 thread, 2.27 ms on 2).
+//! 2. The plain matmul rate of the same shapes, so the distance to the machine's own limit shows.
+//! 3. End-to-end training throughput (environment, forward, backward, update) per preset.
+
+use super::BenchArgs;
+use anyhow::Result;
+use commnet::model::{Carry, Controller, ModelConfig, Scratch, StepBatch, TaskShape};
+use commnet::nn::{CommGraph, Mat, Tape, gemm};
+use commnet::train::{Trainer, presets};
+use rand::SeedableRng;
+use rand::rngs::SmallRng;
+use rayon::prelude::*;
+use std::time::{Duration, Instant};
+
+const B: usize = 288;
+const J: usize = 10;
+const D: usize = 50;
+const INPUT: usize = 100;
+
+/// Median of repeated timings of `f`, over at least `budget`.
+fn median_time(budget: Duration, mut f: impl FnMut()) -> Duration {
+    for _ in 0..3 {
+        f();
+    }
+    let mut times = Vec::new();
+    let start = Instant::now();
+    while start.elapsed() < budget || times.len() < 5 {
+        let t = Instant::now();
+        f();
+        times.push(t.elapsed());
+    }
+    times.sort();
+    times[times.len() / 2]
+}
+
+struct ShardInput {
+    offsets: Vec<u32>,
+    idx: Vec<u32>,
+    slots: Vec<u32>,
+    graph: CommGraph,
+    episodes: usize,
+    actions: Vec<u32>,
+    adv: Vec<f32>,
+    ret: Vec<f32>,
+    wb: Vec<f32>,
+}
+
+fn shard_input(episodes: usize) -> ShardInput {
+    let n = episodes * J;
+    // Every one of the 100 input words active: the embedding bag then costs what the dense
+    // 100-d input of the notes' benchmark costs.
+    let mut offsets = vec![0u32];
+    let mut idx = Vec::with_capacity(n * INPUT);
+    for _ in 0..n {
+        idx.extend(0..INPUT as u32);
+        offsets.push(idx.len() as u32);
+    }
+    let groups: Vec<_> = (0..episodes).map(|e| e * J..(e + 1) * J).collect();
+    let mut graph = CommGraph::default();
+    graph.broadcast(&groups, &vec![true; n]);
+    ShardInput {
+        offsets,
+        idx,
+        slots: (0..n).map(|j| (j % J) as u32).collect(),
+        graph,
+        episodes,
+        actions: (0..n).map(|j| (j % 2) as u32).collect(),
+        adv: (0..n).map(|j| ((j % 7) as f32 - 3.0) * 0.01).collect(),
+        ret: (0..n).map(|j| (j % 5) as f32 * 0.1).collect(),
+        wb: vec![0.03 / B as f32; n],
+    }
+}
+
+fn fwd_bwd(model: &Controller, tape: &mut Tape, scratch: &mut Scratch, s: &ShardInput) {
+    tape.zero_param_grads();
+    let mut g = tape.graph(&model.params);
+    let b = StepBatch { offsets: &s.offsets, idx: &s.idx, slots: &s.slots, graph: &s.graph, episodes: s.episodes };
+    let out = model.step(&mut g, &b, Carry::default(), None, scratch, &mut |_, _| 0);
+    let lp = g.gather(out.log_probs[0], &s.actions);
+    let pg = g.weighted_sum(lp, &s.adv);
+    let bl = g.sq_err(out.baseline, &s.ret, &s.wb);
+    g.backward_from(&[pg, bl], 0);
+}
+
+pub fn run(a: &BenchArgs) -> Result<()> {
+    let budget = if a.quick { Duration::from_millis(300) } else { Duration::from_secs(2) };
+    println!("== model forward+backward: CommNet-MLP, {B} episodes x {J} agents, hidden {D}, input {INPUT}, K = 2 (3 passes)");
+    let cfg = ModelConfig { hidden: D, hops: 3, ..ModelConfig::default() };
+    let task = TaskShape { input_dim: INPUT, action_heads: vec![2], n_slots: J };
+    let model = Controller::new(cfg.validate(&task)?, &mut SmallRng::seed_from_u64(1));
+    let reference = [4.25f64, 2.27];
+    for (ti, &threads) in [1usize, 2].iter().enumerate() {
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build()?;
+        let inputs: Vec<ShardInput> = (0..threads).map(|_| shard_input(B / threads)).collect();
+        let mut work: Vec<(Tape, Scratch)> = (0..threads).map(|_| (Tape::new(), Scratch::default())).collect();
+        let t = median_time(budget, || {
+            pool.install(|| {
+                work.par_iter_mut().zip(inputs.par_iter()).for_each(|((tape, sc), inp)| fwd_bwd(&model, tape, sc, inp));
+            })
+        });
+        let ms = t.as_secs_f64() * 1e3;
+        println!(
+            "  {threads} thread{}: {ms:6.2} ms/step  {:>10.0} agent-rows/s  ({:.2}x the hand-fused {:.2} ms; target <= 1.5x)",
+            if threads == 1 { " " } else { "s" },
+            (B * J) as f64 / t.as_secs_f64(),
+            ms / reference[ti],
+            reference[ti]
+        );
+    }
+    println!("== plain matmul on the same shapes (1 thread)");
+    let n = B * J;
+    let w = Mat::from_fn(D, D, |i, j| ((i + j) % 7) as f32 * 0.01);
+    let h = Mat::from_fn(D, n, |i, j| ((i * 3 + j) % 5) as f32 * 0.01);
+    let mut out = Mat::zeros(D, n);
+    let t = median_time(budget, || gemm(&mut out, 1.0, &w, false, &h, false, 0.0));
+    println!("  W(50x50) H(50x{n}):      {:6.1} GFLOP/s", 2.0 * (D * D * n) as f64 / t.as_secs_f64() / 1e9);
+    let mut dw = Mat::zeros(D, D);
+    let t = median_time(budget, || gemm(&mut dw, 1.0, &out, false, &h, true, 0.0));
+    println!("  dY(50x{n}) H^T:          {:6.1} GFLOP/s (weight-gradient shape)", 2.0 * (D * D * n) as f64 / t.as_secs_f64() / 1e9);
+    let e = Mat::from_fn(D, INPUT, |i, j| ((i + j) % 3) as f32 * 0.01);
+    let x = Mat::from_fn(INPUT, n, |i, j| ((i + j) % 2) as f32);
+    let t = median_time(budget, || gemm(&mut out, 1.0, &e, false, &x, false, 0.0));
+    println!("  E(50x100) X(100x{n}):    {:6.1} GFLOP/s", 2.0 * (D * INPUT * n) as f64 / t.as_secs_f64() / 1e9);
+
+    println!("== training throughput (environment + forward + backward + update)");
+    let updates = if a.quick { 3 } else { 20 };
+    for name in ["levers-commnet-reinforce", "levers-commnet-supervised"] {
+        for threads in [1usize, 2] {
+            let cfg = presets::load(name)?;
+            let mut tr = Trainer::new(cfg, threads)?;
+            tr.update_once()?;
+            let start = Instant::now();
+            let mut eps = 0usize;
+            let mut agent_steps = 0u64;
+            for _ in 0..updates {
+                let s = tr.update_once()?;
+                eps += s.episodes;
+                agent_steps += s.agent_steps;
+            }
+            let dt = start.elapsed().as_secs_f64();
+            println!(
+                "  {name:<28} {threads} thread{}: {:>9.0} episodes/s  {:>10.0} agent-steps/s  ({:.1} ms/update of {} episodes)",
+                if threads == 1 { " " } else { "s" },
+                eps as f64 / dt,
+                agent_steps as f64 / dt,
+                dt * 1e3 / updates as f64,
+                tr.cfg.train.episodes_per_update
+            );
+        }
+    }
+    Ok(())
+}

@@ -1,0 +1,138 @@
+//! The headless commands: train, eval, runs, presets.
+
+use super::{EvalArgs, TrainArgs, threads};
+use anyhow::{Context, Result, bail};
+use commnet::runs::list_runs;
+use commnet::session::{Session, TrainOutcome};
+use commnet::train::presets;
+use std::path::Path;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Instant;
+
+/// Raise `stop` on Ctrl-C: training finishes the current update, keeps the last epoch's
+/// checkpoint and all metrics, and exits cleanly. A second Ctrl-C exits at once.
+fn install_ctrlc() -> Arc<AtomicBool> {
+    let stop = Arc::new(AtomicBool::new(false));
+    let s = stop.clone();
+    let _ = ctrlc::set_handler(move || {
+        if s.swap(true, Ordering::SeqCst) {
+            std::process::exit(130);
+        }
+        eprintln!("\nstopping after the current update (Ctrl-C again to quit now)...");
+    });
+    stop
+}
+
+pub fn train(dir: &Path, a: &TrainArgs) -> Result<()> {
+    let t = threads(a.threads);
+    let mut session = if let Some(run) = &a.resume {
+        if !a.sets.is_empty() || a.seed.is_some() {
+            bail!("--resume continues a run with its saved configuration: --set and --seed cannot change it");
+        }
+        let s = Session::resume(dir, run, t).with_context(|| format!("cannot resume run `{run}`"))?;
+        println!("resuming {} at epoch {} (update {})", s.run.path().display(), s.trainer.epoch, s.trainer.update);
+        s
+    } else {
+        let name = a.preset.as_deref().unwrap_or(presets::DEFAULT_PRESET);
+        let mut cfg = presets::load(name)?;
+        if let Some(seed) = a.seed {
+            cfg.seed = seed;
+        }
+        let cfg = cfg.with_overrides(&a.sets)?;
+        let s = Session::create(dir, cfg, t).context("cannot create the run")?;
+        println!("run {} ({}), seed {}, {} threads", s.run.path().display(), s.trainer.cfg.paper_cell.as_deref().unwrap_or("no paper cell"), s.trainer.cfg.seed, t);
+        s
+    };
+    let stop = install_ctrlc();
+    let epochs = session.trainer.cfg.train.epochs;
+    let upe = session.trainer.cfg.train.updates_per_epoch;
+    let quiet = a.quiet;
+    let started = Instant::now();
+    let mut last_print = Instant::now();
+    let outcome = session.train(
+        &stop,
+        |m, _| {
+            println!(
+                "epoch {:>4}/{epochs}  score {:.3} (paper {:.3})  success {:.3}  reward {:>8.3}  base.loss {:.4}{}  {:.0} ep/s  {:.0} agent-steps/s  {:.1}s",
+                m.epoch,
+                m.score,
+                m.paper_score,
+                m.success,
+                m.reward,
+                m.baseline_loss,
+                m.curriculum_value.map(|v| format!("  curric {v:.3}")).unwrap_or_default(),
+                m.episodes_per_s,
+                m.agent_steps_per_s,
+                m.wall_s
+            );
+        },
+        |i, _| {
+            if !quiet && last_print.elapsed().as_secs_f64() > 2.0 {
+                eprint!("\r  update {i}/{upe}  ");
+                last_print = Instant::now();
+            }
+        },
+    )?;
+    match outcome {
+        TrainOutcome::Finished => println!("finished {} epochs in {:.1}s; run saved in {}", epochs, started.elapsed().as_secs_f64(), session.run.path().display()),
+        TrainOutcome::Stopped => println!(
+            "stopped at epoch {} (the partial epoch is discarded); resume with: commnet train --resume {}",
+            session.trainer.epoch,
+            session.run.id()
+        ),
+    }
+    Ok(())
+}
+
+pub fn eval(dir: &Path, a: &EvalArgs) -> Result<()> {
+    let s = Session::open(dir, &a.run, threads(a.threads)).with_context(|| format!("cannot open run `{}`", a.run))?;
+    let n = a.episodes.unwrap_or(s.trainer.cfg.train.eval_episodes);
+    if n == 0 {
+        bail!("--episodes must be at least 1");
+    }
+    let start = Instant::now();
+    let r = s.evaluate(n, a.seed).context("cannot record the evaluation")?;
+    println!("run {} at epoch {}: {} fresh episodes (eval seed {}), {:.1}s", s.run.id(), s.trainer.epoch, r.episodes, a.seed, start.elapsed().as_secs_f64());
+    println!("  score        {:.4}   (levers: (distinct-1)/(m-1), the code's Table 1 metric)", r.score);
+    println!("  paper score  {:.4}   (levers: distinct/m, the paper text's metric)", r.paper_score);
+    println!("  success      {:.4}", r.success);
+    println!("  failure      {:.4}   95% CI [{:.4}, {:.4}]", r.failure, r.failure_ci95.0, r.failure_ci95.1);
+    println!("  reward       {:.4}", r.reward);
+    if let Some(v) = r.curriculum_value {
+        println!("  curriculum   {v:.3}");
+    }
+    Ok(())
+}
+
+pub fn runs(dir: &Path) -> Result<()> {
+    let runs = list_runs(dir);
+    if runs.is_empty() {
+        println!("no saved runs in {}", dir.display());
+        return Ok(());
+    }
+    println!("{:<40} {:<8} {:<14} {:<6} {:<9} {:>7} {:>8} {:>8}", "run", "task", "model", "module", "status", "epochs", "score", "failure");
+    for r in runs {
+        match r.summary {
+            Ok(s) => {
+                let c = &s.config;
+                let task = c.pointer("/task/name").and_then(|v| v.as_str()).unwrap_or("?");
+                let kind = c.pointer("/model/kind").and_then(|v| v.as_str()).unwrap_or("?");
+                let module = c.pointer("/model/module").and_then(|v| v.as_str()).unwrap_or("?");
+                let status = s.status.as_ref().map(|st| format!("{:?}", st.state).to_lowercase()).unwrap_or_else(|| "-".into());
+                let get = |k: &str| s.last_metric.as_ref().and_then(|m| m.get(k)).and_then(|v| v.as_f64()).map(|v| format!("{v:.3}")).unwrap_or_else(|| "-".into());
+                println!("{:<40} {:<8} {:<14} {:<6} {:<9} {:>7} {:>8} {:>8}", r.id, task, kind, module, status, s.epochs, get("score"), get("failure"));
+            }
+            Err(e) => println!("{:<40} ERROR: {e}", r.id),
+        }
+    }
+    Ok(())
+}
+
+pub fn list_presets() -> Result<()> {
+    for name in presets::names() {
+        let c = presets::load(name)?;
+        println!("{:<34} {}", name, c.paper_cell.unwrap_or_default());
+    }
+    Ok(())
+}

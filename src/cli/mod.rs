@@ -1,0 +1,80 @@
+//! The command line: argument parsing and the headless commands. Everything here is the edge of
+//! the program: errors become `anyhow` with context, nothing below panics on user input.
+
+pub mod bench;
+pub mod commands;
+
+use clap::{Parser, Subcommand};
+use std::path::PathBuf;
+
+#[derive(Parser, Debug)]
+#[command(name = "commnet", version, about = "CommNet Workbench: train, watch and dissect agents that learn to communicate")]
+pub struct Cli {
+    /// Folder of saved runs.
+    #[arg(long, global = true, default_value = "saved_runs")]
+    pub dir: PathBuf,
+    #[command(subcommand)]
+    pub command: Option<Command>,
+}
+
+#[derive(Subcommand, Debug)]
+pub enum Command {
+    /// Train a preset (or resume a saved run), saving config, metrics and checkpoints.
+    Train(TrainArgs),
+    /// Evaluate a saved run's checkpoint on fresh episodes.
+    Eval(EvalArgs),
+    /// List saved runs with their key figures.
+    Runs,
+    /// List the shipped presets and the paper cells they reproduce.
+    Presets,
+    /// Measure forward+backward and training throughput.
+    Bench(BenchArgs),
+}
+
+#[derive(clap::Args, Debug)]
+pub struct TrainArgs {
+    /// Preset name (see `commnet presets`).
+    #[arg(long, conflicts_with = "resume")]
+    pub preset: Option<String>,
+    /// Override a config value, e.g. `--set model.hidden=64` (repeatable).
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub sets: Vec<String>,
+    /// Run seed (fixes initialisation, episodes and sampling).
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Worker threads (default: every core).
+    #[arg(long)]
+    pub threads: Option<usize>,
+    /// Continue a saved run (id under --dir, or a path) exactly where its last checkpoint left it.
+    #[arg(long, value_name = "RUN")]
+    pub resume: Option<String>,
+    /// Print one line per epoch only (no per-update progress).
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+#[derive(clap::Args, Debug)]
+pub struct EvalArgs {
+    /// Run id under --dir, or a path to a run folder.
+    pub run: String,
+    /// Fresh episodes to play (default: the run's train.eval_episodes).
+    #[arg(long)]
+    pub episodes: Option<usize>,
+    /// Evaluation seed stream (episodes never seen in training).
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    #[arg(long)]
+    pub threads: Option<usize>,
+}
+
+#[derive(clap::Args, Debug)]
+pub struct BenchArgs {
+    /// Shorter measurement (for a smoke run).
+    #[arg(long)]
+    pub quick: bool,
+}
+
+/// Threads to use: the flag, or every core.
+pub fn threads(flag: Option<usize>) -> usize {
+    flag.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get())).max(1)
+}

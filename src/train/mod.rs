@@ -1,0 +1,10 @@
+//! `train`: rollouts, losses, curricula and the training loop, on [`crate::model`].
+
+pub mod config;
+pub mod rollout;
+pub mod presets;
+pub mod seeds;
+pub mod trainer;
+
+pub use config::{ExperimentConfig, TaskConfig, TrainConfig};
+pub use trainer::{EpochMetrics, EvalReport, TrainError, Trainer};

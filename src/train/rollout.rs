@@ -1,0 +1,514 @@
+//! Batched rollouts and the REINFORCE loss (Appendix A, Eq. 6; notes 4.1-4.3).
+//!
+//! A [`Shard`] plays its share of the update's episodes in lockstep: at every step the
+//! controller is evaluated once over the agents of all its episodes (only the alive ones for a
+//! feed-forward CommNet, every slot for recurrent modules), actions are sampled, the environments
+//! step. After the last step the returns are formed and the loss is backpropagated through the
+//! recorded tape. One shard runs per thread; their gradients are summed by the trainer.
+
+use super::config::{BaselineConfig, Bptt, LossScale, Method, ReturnMode};
+use super::seeds;
+use crate::envs::Env;
+use crate::model::{Carry, Controller, Scratch, StepBatch};
+use crate::nn::{CommGraph, Tape, Var};
+use rand::rngs::SmallRng;
+use rand::{RngExt, SeedableRng};
+
+/// What a shard needs to know about the update it computes.
+#[derive(Clone, Copy, Debug)]
+pub struct UpdatePlan {
+    pub method: Method,
+    pub seed: u64,
+    pub update: u64,
+    /// Index of the shard's first episode in the update (for seeding).
+    pub first_episode: usize,
+    /// Episodes in the whole update (the loss normaliser with [`LossScale::PerEpisode`]).
+    pub total_episodes: usize,
+    pub alpha: f32,
+    pub baseline: BaselineConfig,
+    /// Current moving-average baseline value.
+    pub ma_baseline: f32,
+    pub returns: ReturnMode,
+    pub loss_scale: LossScale,
+    pub bptt: Bptt,
+    /// Seeds from the evaluation stream instead of the training one; no backward pass.
+    pub eval: bool,
+}
+
+/// Per-shard totals for one update.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct ShardStats {
+    pub episodes: usize,
+    pub successes: usize,
+    /// Sum over episodes of the team's total reward.
+    pub reward: f64,
+    /// Sum over alive (step, agent) of (R - b)^2, and their count.
+    pub baseline_sq: f64,
+    pub agent_steps: u64,
+    pub steps: u64,
+    /// Sum over episodes of the steps they ran.
+    pub episode_steps: u64,
+    /// Sum over episodes of the mean return (for the moving-average baseline).
+    pub return_sum: f64,
+    pub return_count: u64,
+    /// Task score summed over episodes (levers: the code's (distinct - 1)/(m - 1)).
+    pub score: f64,
+    pub paper_score: f64,
+    /// Supervised loss summed (cross-entropy per agent).
+    pub xent: f64,
+    pub loss: f64,
+}
+
+impl ShardStats {
+    pub fn merge(&mut self, o: &ShardStats) {
+        self.episodes += o.episodes;
+        self.successes += o.successes;
+        self.reward += o.reward;
+        self.baseline_sq += o.baseline_sq;
+        self.agent_steps += o.agent_steps;
+        self.steps += o.steps;
+        self.episode_steps += o.episode_steps;
+        self.return_sum += o.return_sum;
+        self.return_count += o.return_count;
+        self.score += o.score;
+        self.paper_score += o.paper_score;
+        self.xent += o.xent;
+        self.loss += o.loss;
+    }
+}
+
+/// Record of one step: where its columns are and what the network produced.
+struct StepRec {
+    col_start: usize,
+    col_end: usize,
+    log_probs: Vec<Var>,
+    baseline: Var,
+    words: Vec<Var>,
+    word_start: usize,
+    /// Node index at the start of this step (truncated BPTT marks).
+    mark: usize,
+}
+
+/// A thread's workspace: its tape, environments and buffers, all reused across updates.
+pub struct Shard {
+    pub tape: Tape,
+    scratch: Scratch,
+    pub envs: Vec<Box<dyn Env>>,
+    rngs: Vec<SmallRng>,
+    offsets: Vec<u32>,
+    idx: Vec<u32>,
+    slots: Vec<u32>,
+    /// Per column, over all steps: episode, slot, action(s) chosen, alive.
+    col_ep: Vec<u32>,
+    col_slot: Vec<u32>,
+    col_act: Vec<u32>,
+    col_alive: Vec<bool>,
+    col_words: Vec<u32>,
+    alive_now: Vec<bool>,
+    groups: Vec<std::ops::Range<usize>>,
+    graph_now: CommGraph,
+    graph_prev: CommGraph,
+    prev_words: Vec<u32>,
+    actions: Vec<usize>,
+    /// rewards[(e * T + t) * J + j]
+    rewards: Vec<f32>,
+    step_rewards: Vec<f32>,
+    terminal: Vec<f32>,
+    targets: Vec<u32>,
+    weights: Vec<f32>,
+    targets_f: Vec<f32>,
+    wb: Vec<f32>,
+    recs: Vec<StepRec>,
+}
+
+impl Shard {
+    pub fn new(envs: Vec<Box<dyn Env>>) -> Self {
+        let n = envs.len();
+        Self {
+            tape: Tape::new(),
+            scratch: Scratch::default(),
+            envs,
+            rngs: (0..n).map(|_| SmallRng::seed_from_u64(0)).collect(),
+            offsets: Vec::new(),
+            idx: Vec::new(),
+            slots: Vec::new(),
+            col_ep: Vec::new(),
+            col_slot: Vec::new(),
+            col_act: Vec::new(),
+            col_alive: Vec::new(),
+            col_words: Vec::new(),
+            alive_now: Vec::new(),
+            groups: Vec::new(),
+            graph_now: CommGraph::default(),
+            graph_prev: CommGraph::default(),
+            prev_words: Vec::new(),
+            actions: Vec::new(),
+            rewards: Vec::new(),
+            step_rewards: Vec::new(),
+            terminal: Vec::new(),
+            targets: Vec::new(),
+            weights: Vec::new(),
+            targets_f: Vec::new(),
+            wb: Vec::new(),
+            recs: Vec::new(),
+        }
+    }
+
+    /// Play this shard's episodes and, unless evaluating, backpropagate the loss into
+    /// `self.tape`'s parameter gradients (which the caller zeroes).
+    pub fn run(&mut self, model: &Controller, plan: &UpdatePlan, observer: &mut dyn FnMut(StepView<'_, '_>)) -> ShardStats {
+        let n_ep = self.envs.len();
+        if n_ep == 0 {
+            return ShardStats::default();
+        }
+        let spec = self.envs[0].spec().clone();
+        let (j_slots, t_max, n_heads) = (spec.n_slots, spec.max_steps, spec.action_heads.len());
+        let stream = if plan.eval { seeds::EVAL } else { seeds::EPISODE };
+        for (e, env) in self.envs.iter_mut().enumerate() {
+            let ge = (plan.first_episode + e) as u64;
+            env.reset(seeds::derive(plan.seed, stream, plan.update, ge));
+            self.rngs[e] = SmallRng::seed_from_u64(seeds::derive(plan.seed, seeds::ACTIONS + stream * 16, plan.update, ge));
+        }
+        let all_slots = model.needs_all_slots();
+        let delayed = model.comm_is_delayed();
+        let range = model.spec.cfg.comm_range;
+        for v in [&mut self.col_ep, &mut self.col_slot, &mut self.col_act, &mut self.col_words] {
+            v.clear();
+        }
+        self.col_alive.clear();
+        self.recs.clear();
+        self.rewards.clear();
+        self.rewards.resize(n_ep * t_max * j_slots, 0.0);
+        self.graph_prev.clear();
+        for _ in 0..n_ep * j_slots {
+            self.graph_prev.finish_receiver(true);
+        }
+        self.prev_words.clear();
+        self.prev_words.resize(n_ep * j_slots, 0);
+        self.step_rewards.resize(j_slots, 0.0);
+        self.actions.resize(j_slots * n_heads, 0);
+        let mut stats = ShardStats { episodes: n_ep, ..Default::default() };
+        let mut g = self.tape.graph(&model.params);
+        let mut carry = Carry::default();
+        let mut done = vec![false; n_ep];
+        for t in 0..t_max {
+            // 1. Columns and observations.
+            self.offsets.clear();
+            self.offsets.push(0);
+            self.idx.clear();
+            self.slots.clear();
+            self.alive_now.clear();
+            self.groups.clear();
+            let col_start = self.col_ep.len();
+            for (e, env) in self.envs.iter().enumerate() {
+                let gstart = self.slots.len();
+                for j in 0..j_slots {
+                    let alive = !done[e] && env.active(j);
+                    if !alive && !all_slots {
+                        continue;
+                    }
+                    if alive {
+                        env.observe(j, &mut self.idx);
+                    }
+                    self.offsets.push(self.idx.len() as u32);
+                    self.slots.push(j as u32);
+                    self.alive_now.push(alive);
+                    self.col_ep.push(e as u32);
+                    self.col_slot.push(j as u32);
+                    self.col_alive.push(alive);
+                }
+                self.groups.push(gstart..self.slots.len());
+            }
+            let n_cols = self.slots.len();
+            stats.agent_steps += self.alive_now.iter().filter(|&&a| a).count() as u64;
+            // 2. This step's communication graph: the alive agents of the same episode, within
+            // range when local (Chebyshev distance, notes 3.2).
+            build_graph(&mut self.graph_now, &self.groups, &self.alive_now, range, |c| {
+                let e = self.col_ep[col_start + c] as usize;
+                self.envs[e].position(self.col_slot[col_start + c] as usize)
+            });
+            let mark = g.mark();
+            let graph = if delayed { &self.graph_prev } else { &self.graph_now };
+            let batch = StepBatch { offsets: &self.offsets, idx: &self.idx, slots: &self.slots, graph, episodes: n_ep };
+            let col_ep = &self.col_ep[col_start..];
+            let rngs = &mut self.rngs;
+            let mut sample = |c: usize, lp: &[f32]| sample_log_probs(&mut rngs[col_ep[c] as usize], lp) as u32;
+            let prev_words = if delayed && model.spec.cfg.kind == crate::model::ModelKind::Discrete { Some(&self.prev_words[..]) } else { None };
+            let out = model.step(&mut g, &batch, carry, prev_words, &mut self.scratch, &mut sample);
+            carry = out.carry;
+            // 3. Sample actions per column (the code samples, even at test time, notes 3.1).
+            self.col_act.resize(self.col_act.len() + n_cols * n_heads, 0);
+            let act_base = col_start * n_heads;
+            for (h, &lp) in out.log_probs.iter().enumerate() {
+                let m = g.value(lp);
+                let k = m.nrows();
+                for c in 0..n_cols {
+                    let e = self.col_ep[col_start + c] as usize;
+                    let a = sample_log_probs(&mut self.rngs[e], &m.as_slice()[c * k..(c + 1) * k]);
+                    self.col_act[act_base + c * n_heads + h] = a as u32;
+                }
+            }
+            let word_start = self.col_words.len();
+            for w in &out.words {
+                self.col_words.extend_from_slice(&w.words);
+            }
+            if delayed && let Some(w) = out.words.last() {
+                self.prev_words.copy_from_slice(&w.words);
+            }
+            observer(StepView { t, col_ep: &self.col_ep[col_start..], col_slot: &self.col_slot[col_start..], alive: &self.alive_now, actions: &self.col_act[act_base..], graph: &g, out: &out, envs: &self.envs });
+            self.recs.push(StepRec {
+                col_start,
+                col_end: col_start + n_cols,
+                log_probs: out.log_probs.clone(),
+                baseline: out.baseline,
+                words: out.words.iter().map(|w| w.log_probs).collect(),
+                word_start,
+                mark,
+            });
+            // 4. Step the environments.
+            let mut c = 0;
+            for (e, env) in self.envs.iter_mut().enumerate() {
+                if done[e] {
+                    c += self.groups[e].len();
+                    continue;
+                }
+                self.actions.iter_mut().for_each(|a| *a = 0);
+                for _ in self.groups[e].clone() {
+                    let j = self.col_slot[col_start + c] as usize;
+                    for h in 0..n_heads {
+                        self.actions[j * n_heads + h] = self.col_act[act_base + c * n_heads + h] as usize;
+                    }
+                    c += 1;
+                }
+                self.step_rewards.iter_mut().for_each(|r| *r = 0.0);
+                let finished = env.step(&self.actions, &mut self.step_rewards);
+                let base = (e * t_max + t) * j_slots;
+                self.rewards[base..base + j_slots].copy_from_slice(&self.step_rewards);
+                if finished {
+                    done[e] = true;
+                }
+            }
+            stats.steps += 1;
+            // 5. The graph the recurrent modules hear next step: this step's activity, the
+            // positions after the update (notes 3.2, 4.1 step 5).
+            if delayed {
+                build_graph(&mut self.graph_prev, &self.groups, &self.alive_now, range, |c| {
+                    let e = self.col_ep[col_start + c] as usize;
+                    self.envs[e].position(self.col_slot[col_start + c] as usize)
+                });
+            }
+            if done.iter().all(|&d| d) {
+                break;
+            }
+        }
+        let steps_run = self.recs.len();
+        stats.episode_steps = (steps_run * n_ep) as u64;
+        // Terminal rewards, successes and scores.
+        self.terminal.resize(n_ep * j_slots, 0.0);
+        for (e, env) in self.envs.iter().enumerate() {
+            env.terminal_rewards(&mut self.terminal[e * j_slots..(e + 1) * j_slots]);
+            stats.successes += env.success() as usize;
+            stats.score += env.score();
+            stats.paper_score += env.paper_score();
+            let total: f32 = self.rewards[e * t_max * j_slots..(e + 1) * t_max * j_slots].iter().sum::<f32>()
+                + self.terminal[e * j_slots..(e + 1) * j_slots].iter().sum::<f32>();
+            stats.reward += total as f64;
+        }
+        if plan.method == Method::Supervised {
+            return supervised_loss(&mut g, &self.envs, &self.recs[0], &mut self.targets, &mut self.weights, plan, stats);
+        }
+        // Returns: R_t(e, j) = team reward-to-go from t, averaged over the N_max slots (code) or
+        // summed (paper), times the agent's activity at t (notes 4.2).
+        let norm = match plan.loss_scale {
+            LossScale::PerEpisode => plan.total_episodes as f32,
+            LossScale::Sum => 1.0,
+        };
+        let mut togo = vec![0.0f32; n_ep];
+        for e in 0..n_ep {
+            togo[e] = self.terminal[e * j_slots..(e + 1) * j_slots].iter().sum();
+        }
+        let team_scale = match plan.returns {
+            ReturnMode::SlotMean => 1.0 / j_slots as f32,
+            ReturnMode::TeamSum => 1.0,
+        };
+        let mut seeds_v: Vec<Var> = Vec::with_capacity(steps_run * 2);
+        let mut step_loss_nodes: Vec<Vec<Var>> = vec![Vec::new(); steps_run];
+        for t in (0..steps_run).rev() {
+            for e in 0..n_ep {
+                let base = (e * t_max + t) * j_slots;
+                togo[e] += self.rewards[base..base + j_slots].iter().sum::<f32>();
+            }
+            let rec = &self.recs[t];
+            let n_cols = rec.col_end - rec.col_start;
+            let bvals = g.value(rec.baseline).as_slice().to_vec();
+            self.weights.clear();
+            self.targets_f.clear();
+            self.wb.clear();
+            for c in 0..n_cols {
+                let col = rec.col_start + c;
+                let alive = self.col_alive[col];
+                let e = self.col_ep[col] as usize;
+                let r = togo[e] * team_scale;
+                let b = match plan.baseline {
+                    BaselineConfig::Learned => bvals[c],
+                    BaselineConfig::MovingAverage { .. } => plan.ma_baseline,
+                };
+                if alive {
+                    stats.baseline_sq += ((r - b) as f64).powi(2);
+                    stats.return_sum += r as f64;
+                    stats.return_count += 1;
+                }
+                let m = if alive { 1.0 } else { 0.0 };
+                // d loss / d log pi(a) = (b - R) / norm: REINFORCE with b held constant.
+                self.weights.push(m * (b - r) / norm);
+                self.targets_f.push(r);
+                self.wb.push(m * plan.alpha / norm);
+            }
+            if plan.eval {
+                continue;
+            }
+            let n_heads = rec.log_probs.len();
+            let mut nodes = Vec::new();
+            for (h, &lp) in rec.log_probs.iter().enumerate() {
+                self.targets.clear();
+                self.targets.extend((0..n_cols).map(|c| self.col_act[(rec.col_start + c) * n_heads + h]));
+                let chosen = g.gather(lp, &self.targets);
+                nodes.push(g.weighted_sum(chosen, &self.weights));
+            }
+            for (k, &wlp) in rec.words.iter().enumerate() {
+                let s = rec.word_start + k * n_cols;
+                let chosen = g.gather(wlp, &self.col_words[s..s + n_cols]);
+                nodes.push(g.weighted_sum(chosen, &self.weights));
+            }
+            if plan.baseline == BaselineConfig::Learned {
+                nodes.push(g.sq_err(rec.baseline, &self.targets_f, &self.wb));
+            }
+            step_loss_nodes[t] = nodes;
+        }
+        if plan.eval {
+            return stats;
+        }
+        for n in step_loss_nodes.iter().flatten() {
+            stats.loss += g.value(*n)[(0, 0)] as f64;
+        }
+        match plan.bptt {
+            Bptt::Truncated { window, chunk } if model.comm_is_delayed() && chunk > 0 => {
+                // Chunks of `chunk` steps from the end; each chunk's losses flow back through at
+                // most `window` steps before its end (notes 4.3).
+                let mut end = steps_run;
+                while end > 0 {
+                    let start = end.saturating_sub(chunk);
+                    seeds_v.clear();
+                    seeds_v.extend(step_loss_nodes[start..end].iter().flatten().copied());
+                    let lowest_step = end.saturating_sub(window);
+                    let lowest = self.recs[lowest_step].mark;
+                    g.backward_from(&seeds_v, lowest);
+                    end = start;
+                }
+            }
+            _ => {
+                seeds_v.extend(step_loss_nodes.iter().flatten().copied());
+                g.backward_from(&seeds_v, 0);
+            }
+        }
+        stats
+    }
+}
+
+/// Cross-entropy against the task's targets (levers: ranks), averaged over every agent of the
+/// update (ClassNLL, notes 4.7).
+#[allow(clippy::too_many_arguments)]
+fn supervised_loss(
+    g: &mut crate::nn::Graph<'_>,
+    envs: &[Box<dyn Env>],
+    rec: &StepRec,
+    targets: &mut Vec<u32>,
+    weights: &mut Vec<f32>,
+    plan: &UpdatePlan,
+    mut stats: ShardStats,
+) -> ShardStats {
+    let n_cols = rec.col_end - rec.col_start;
+    let j_slots = envs[0].spec().n_slots;
+    targets.clear();
+    let mut t = Vec::new();
+    for env in envs {
+        assert!(env.supervised_targets(&mut t), "this task has no supervised targets");
+        targets.extend_from_slice(&t);
+    }
+    assert_eq!(targets.len(), n_cols, "supervised training needs every slot alive");
+    let total_agents = (plan.total_episodes * j_slots) as f32;
+    let chosen = g.gather(rec.log_probs[0], targets);
+    stats.xent = -g.value(chosen).iter().map(|&v| v as f64).sum::<f64>();
+    if plan.eval {
+        return stats;
+    }
+    weights.clear();
+    weights.resize(n_cols, -1.0 / total_agents);
+    let loss = g.weighted_sum(chosen, weights);
+    stats.loss = g.value(loss)[(0, 0)] as f64;
+    g.backward(loss);
+    stats
+}
+
+/// What an observer (recorder, live view) sees at each step, before the environments move.
+pub struct StepView<'a, 'g> {
+    pub t: usize,
+    pub col_ep: &'a [u32],
+    pub col_slot: &'a [u32],
+    pub alive: &'a [bool],
+    /// Chosen actions, `n_heads` per column.
+    pub actions: &'a [u32],
+    pub graph: &'a crate::nn::Graph<'g>,
+    pub out: &'a crate::model::StepOutput,
+    pub envs: &'a [Box<dyn Env>],
+}
+
+/// Build the communication graph over columns: receivers hear the other alive columns of their
+/// episode, within Chebyshev distance `range` when given; weights 1/|N(j)| (Eq. 2 / Eq. 3).
+pub fn build_graph(
+    graph: &mut CommGraph,
+    groups: &[std::ops::Range<usize>],
+    alive: &[bool],
+    range: Option<u32>,
+    pos: impl Fn(usize) -> Option<(i32, i32)>,
+) {
+    match range {
+        None => graph.broadcast(groups, alive),
+        Some(r) => {
+            graph.clear();
+            for gr in groups {
+                for rc in gr.clone() {
+                    if alive[rc] {
+                        let pr = pos(rc);
+                        for s in gr.clone() {
+                            if s == rc || !alive[s] {
+                                continue;
+                            }
+                            let near = match (pr, pos(s)) {
+                                (Some((y1, x1)), Some((y2, x2))) => (y1 - y2).abs().max((x1 - x2).abs()) <= r as i32,
+                                _ => true,
+                            };
+                            if near {
+                                graph.push_sender(s, 0.0);
+                            }
+                        }
+                    }
+                    graph.finish_receiver(true);
+                }
+            }
+        }
+    }
+}
+
+/// Draw an index from a column of log-probabilities.
+pub fn sample_log_probs(rng: &mut SmallRng, lp: &[f32]) -> usize {
+    let u: f32 = rng.random::<f32>();
+    let mut acc = 0.0f32;
+    for (i, &l) in lp.iter().enumerate() {
+        acc += l.exp();
+        if u < acc {
+            return i;
+        }
+    }
+    lp.len() - 1
+}
