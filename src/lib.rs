@@ -3,9 +3,9 @@
 //!
 //! Dependencies run one way: [`nn`] <- [`model`] <- [`train`]; [`envs`] depends on nothing above.
 
+pub mod envs;
 pub mod model;
 pub mod nn;
-pub mod envs;
-pub mod train;
 pub mod runs;
 pub mod session;
+pub mod train;

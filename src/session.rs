@@ -8,8 +8,8 @@
 
 use crate::nn::Mat;
 use crate::runs::{NamedTensor, NamedTensorRef, RunDir, RunError, RunState, RunStatus};
-use crate::train::trainer::{EpochMetrics, EvalReport, TrainError, Trainer, TrainerState};
 use crate::train::ExperimentConfig;
+use crate::train::trainer::{EpochMetrics, EvalReport, TrainError, Trainer, TrainerState};
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 use std::sync::atomic::AtomicBool;
@@ -51,15 +51,27 @@ pub struct Session {
 }
 
 fn ckpt_err(run: &RunDir, detail: impl Into<String>) -> SessionError {
-    SessionError::Checkpoint { path: run.path().join(crate::runs::CHECKPOINT_FILE).display().to_string(), detail: detail.into() }
+    SessionError::Checkpoint {
+        path: run
+            .path()
+            .join(crate::runs::CHECKPOINT_FILE)
+            .display()
+            .to_string(),
+        detail: detail.into(),
+    }
 }
 
 impl Session {
     /// Start a new run under `base` (its id is the preset name and seed, made unique), writing
     /// its resolved configuration before anything else.
-    pub fn create(base: &Path, cfg: ExperimentConfig, threads: usize) -> Result<Self, SessionError> {
+    pub fn create(
+        base: &Path,
+        cfg: ExperimentConfig,
+        threads: usize,
+    ) -> Result<Self, SessionError> {
         let trainer = Trainer::new(cfg, threads)?;
-        let run = RunDir::create_unique(base, &format!("{}-s{}", trainer.cfg.name, trainer.cfg.seed))?;
+        let run =
+            RunDir::create_unique(base, &format!("{}-s{}", trainer.cfg.name, trainer.cfg.seed))?;
         run.write_config(&trainer.cfg)?;
         run.write_status(&RunStatus::now(RunState::Running, 0, 0, None))?;
         Ok(Self { run, trainer })
@@ -99,16 +111,34 @@ impl Session {
         let t = &self.trainer;
         let params = &t.model.params;
         let opt = t.optimizer_state();
-        let pnames: Vec<String> = params.names().iter().map(|n| format!("param/{n}")).collect();
+        let pnames: Vec<String> = params
+            .names()
+            .iter()
+            .map(|n| format!("param/{n}"))
+            .collect();
         let onames: Vec<String> = (0..opt.len()).map(|i| format!("opt/{i}")).collect();
         let mut tensors: Vec<NamedTensorRef<'_>> = Vec::with_capacity(pnames.len() + onames.len());
         for (n, m) in pnames.iter().zip(params.values()) {
-            tensors.push(NamedTensorRef { name: n, rows: m.nrows(), cols: m.ncols(), data: m.as_slice() });
+            tensors.push(NamedTensorRef {
+                name: n,
+                rows: m.nrows(),
+                cols: m.ncols(),
+                data: m.as_slice(),
+            });
         }
         for (n, m) in onames.iter().zip(&opt) {
-            tensors.push(NamedTensorRef { name: n, rows: m.nrows(), cols: m.ncols(), data: m.as_slice() });
+            tensors.push(NamedTensorRef {
+                name: n,
+                rows: m.nrows(),
+                cols: m.ncols(),
+                data: m.as_slice(),
+            });
         }
-        let meta = CheckpointMeta { trainer: t.state(), n_params: pnames.len(), n_opt: onames.len() };
+        let meta = CheckpointMeta {
+            trainer: t.state(),
+            n_params: pnames.len(),
+            n_opt: onames.len(),
+        };
         let meta = serde_json::to_value(&meta).map_err(|e| ckpt_err(&self.run, e.to_string()))?;
         self.run.save_checkpoint(&meta, &tensors)?;
         Ok(())
@@ -129,11 +159,20 @@ impl Session {
             let m = match res {
                 Ok(Some(m)) => m,
                 Ok(None) => {
-                    self.set_status(RunState::Stopped, Some("stopped by the user; resume continues from the last completed epoch".into()))?;
+                    self.set_status(
+                        RunState::Stopped,
+                        Some(
+                            "stopped by the user; resume continues from the last completed epoch"
+                                .into(),
+                        ),
+                    )?;
                     return Ok(TrainOutcome::Stopped);
                 }
                 Err(e) => {
-                    self.set_status(RunState::Failed, Some(format!("{e}; the last good checkpoint is kept")))?;
+                    self.set_status(
+                        RunState::Failed,
+                        Some(format!("{e}; the last good checkpoint is kept")),
+                    )?;
                     return Err(e.into());
                 }
             };
@@ -147,7 +186,12 @@ impl Session {
     }
 
     pub fn set_status(&self, state: RunState, message: Option<String>) -> Result<(), SessionError> {
-        self.run.write_status(&RunStatus::now(state, self.trainer.epoch, self.trainer.update, message))?;
+        self.run.write_status(&RunStatus::now(
+            state,
+            self.trainer.epoch,
+            self.trainer.update,
+            message,
+        ))?;
         Ok(())
     }
 
@@ -161,7 +205,11 @@ impl Session {
             #[serde(flatten)]
             report: &'a EvalReport,
         }
-        let line = Line { epoch: self.trainer.epoch, eval_seed, report: &r };
+        let line = Line {
+            epoch: self.trainer.epoch,
+            eval_seed,
+            report: &r,
+        };
         let path = self.run.path().join("evals.jsonl");
         append_line(&path, &line).map_err(|e| RunError::Io { path, source: e })?;
         Ok(r)
@@ -170,7 +218,10 @@ impl Session {
 
 fn append_line<T: Serialize>(path: &Path, v: &T) -> std::io::Result<()> {
     use std::io::Write;
-    let mut f = std::fs::OpenOptions::new().create(true).append(true).open(path)?;
+    let mut f = std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(path)?;
     let mut s = serde_json::to_string(v).map_err(std::io::Error::other)?;
     s.push('\n');
     f.write_all(s.as_bytes())?;
@@ -179,15 +230,24 @@ fn append_line<T: Serialize>(path: &Path, v: &T) -> std::io::Result<()> {
 
 fn load_into(run: &RunDir, trainer: &mut Trainer) -> Result<(), SessionError> {
     let (meta, tensors) = run.load_checkpoint()?;
-    let meta: CheckpointMeta = serde_json::from_value(meta).map_err(|e| ckpt_err(run, format!("bad checkpoint header: {e}")))?;
+    let meta: CheckpointMeta = serde_json::from_value(meta)
+        .map_err(|e| ckpt_err(run, format!("bad checkpoint header: {e}")))?;
     let to_mat = |t: NamedTensor| Mat::from_vec(t.rows, t.cols, t.data);
     let mut params = Vec::new();
     let mut opt = Vec::new();
     for t in tensors {
         if let Some(n) = t.name.strip_prefix("param/") {
-            params.push((n.to_string(), to_mat(NamedTensor { name: String::new(), ..t })));
+            params.push((
+                n.to_string(),
+                to_mat(NamedTensor {
+                    name: String::new(),
+                    ..t
+                }),
+            ));
         } else if let Some(i) = t.name.strip_prefix("opt/") {
-            let i: usize = i.parse().map_err(|_| ckpt_err(run, format!("bad tensor name `{}`", t.name)))?;
+            let i: usize = i
+                .parse()
+                .map_err(|_| ckpt_err(run, format!("bad tensor name `{}`", t.name)))?;
             opt.push((i, to_mat(t)));
         } else {
             return Err(ckpt_err(run, format!("unexpected tensor `{}`", t.name)));
@@ -197,6 +257,12 @@ fn load_into(run: &RunDir, trainer: &mut Trainer) -> Result<(), SessionError> {
         return Err(ckpt_err(run, "tensor count does not match the header"));
     }
     opt.sort_by_key(|(i, _)| *i);
-    trainer.restore(&meta.trainer, params, opt.into_iter().map(|(_, m)| m).collect()).map_err(|e| ckpt_err(run, e.to_string()))?;
+    trainer
+        .restore(
+            &meta.trainer,
+            params,
+            opt.into_iter().map(|(_, m)| m).collect(),
+        )
+        .map_err(|e| ckpt_err(run, e.to_string()))?;
     Ok(())
 }

@@ -79,7 +79,13 @@ fn shard_input(episodes: usize) -> ShardInput {
 fn fwd_bwd(model: &Controller, tape: &mut Tape, scratch: &mut Scratch, s: &ShardInput) {
     tape.zero_param_grads();
     let mut g = tape.graph(&model.params);
-    let b = StepBatch { offsets: &s.offsets, idx: &s.idx, slots: &s.slots, graph: &s.graph, episodes: s.episodes };
+    let b = StepBatch {
+        offsets: &s.offsets,
+        idx: &s.idx,
+        slots: &s.slots,
+        graph: &s.graph,
+        episodes: s.episodes,
+    };
     let out = model.step(&mut g, &b, Carry::default(), None, scratch, &mut |_, _| 0);
     let lp = g.gather(out.log_probs[0], &s.actions);
     let pg = g.weighted_sum(lp, &s.adv);
@@ -88,19 +94,39 @@ fn fwd_bwd(model: &Controller, tape: &mut Tape, scratch: &mut Scratch, s: &Shard
 }
 
 pub fn run(a: &BenchArgs) -> Result<()> {
-    let budget = if a.quick { Duration::from_millis(300) } else { Duration::from_secs(2) };
-    println!("== model forward+backward: CommNet-MLP, {B} episodes x {J} agents, hidden {D}, input {INPUT}, K = 2 (3 passes)");
-    let cfg = ModelConfig { hidden: D, hops: 3, ..ModelConfig::default() };
-    let task = TaskShape { input_dim: INPUT, action_heads: vec![2], n_slots: J };
+    let budget = if a.quick {
+        Duration::from_millis(300)
+    } else {
+        Duration::from_secs(2)
+    };
+    println!(
+        "== model forward+backward: CommNet-MLP, {B} episodes x {J} agents, hidden {D}, input {INPUT}, K = 2 (3 passes)"
+    );
+    let cfg = ModelConfig {
+        hidden: D,
+        hops: 3,
+        ..ModelConfig::default()
+    };
+    let task = TaskShape {
+        input_dim: INPUT,
+        action_heads: vec![2],
+        n_slots: J,
+    };
     let model = Controller::new(cfg.validate(&task)?, &mut SmallRng::seed_from_u64(1));
     let reference = [4.25f64, 2.27];
     for (ti, &threads) in [1usize, 2].iter().enumerate() {
-        let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build()?;
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()?;
         let inputs: Vec<ShardInput> = (0..threads).map(|_| shard_input(B / threads)).collect();
-        let mut work: Vec<(Tape, Scratch)> = (0..threads).map(|_| (Tape::new(), Scratch::default())).collect();
+        let mut work: Vec<(Tape, Scratch)> = (0..threads)
+            .map(|_| (Tape::new(), Scratch::default()))
+            .collect();
         let t = median_time(budget, || {
             pool.install(|| {
-                work.par_iter_mut().zip(inputs.par_iter()).for_each(|((tape, sc), inp)| fwd_bwd(&model, tape, sc, inp));
+                work.par_iter_mut()
+                    .zip(inputs.par_iter())
+                    .for_each(|((tape, sc), inp)| fwd_bwd(&model, tape, sc, inp));
             })
         });
         let ms = t.as_secs_f64() * 1e3;
@@ -118,14 +144,23 @@ pub fn run(a: &BenchArgs) -> Result<()> {
     let h = Mat::from_fn(D, n, |i, j| ((i * 3 + j) % 5) as f32 * 0.01);
     let mut out = Mat::zeros(D, n);
     let t = median_time(budget, || gemm(&mut out, 1.0, &w, false, &h, false, 0.0));
-    println!("  W(50x50) H(50x{n}):      {:6.1} GFLOP/s", 2.0 * (D * D * n) as f64 / t.as_secs_f64() / 1e9);
+    println!(
+        "  W(50x50) H(50x{n}):      {:6.1} GFLOP/s",
+        2.0 * (D * D * n) as f64 / t.as_secs_f64() / 1e9
+    );
     let mut dw = Mat::zeros(D, D);
     let t = median_time(budget, || gemm(&mut dw, 1.0, &out, false, &h, true, 0.0));
-    println!("  dY(50x{n}) H^T:          {:6.1} GFLOP/s (weight-gradient shape)", 2.0 * (D * D * n) as f64 / t.as_secs_f64() / 1e9);
+    println!(
+        "  dY(50x{n}) H^T:          {:6.1} GFLOP/s (weight-gradient shape)",
+        2.0 * (D * D * n) as f64 / t.as_secs_f64() / 1e9
+    );
     let e = Mat::from_fn(D, INPUT, |i, j| ((i + j) % 3) as f32 * 0.01);
     let x = Mat::from_fn(INPUT, n, |i, j| ((i + j) % 2) as f32);
     let t = median_time(budget, || gemm(&mut out, 1.0, &e, false, &x, false, 0.0));
-    println!("  E(50x100) X(100x{n}):    {:6.1} GFLOP/s", 2.0 * (D * INPUT * n) as f64 / t.as_secs_f64() / 1e9);
+    println!(
+        "  E(50x100) X(100x{n}):    {:6.1} GFLOP/s",
+        2.0 * (D * INPUT * n) as f64 / t.as_secs_f64() / 1e9
+    );
 
     println!("== training throughput (environment + forward + backward + update)");
     let updates = if a.quick { 3 } else { 20 };

@@ -28,10 +28,18 @@ pub fn train(dir: &Path, a: &TrainArgs) -> Result<()> {
     let t = threads(a.threads);
     let mut session = if let Some(run) = &a.resume {
         if !a.sets.is_empty() || a.seed.is_some() {
-            bail!("--resume continues a run with its saved configuration: --set and --seed cannot change it");
+            bail!(
+                "--resume continues a run with its saved configuration: --set and --seed cannot change it"
+            );
         }
-        let s = Session::resume(dir, run, t).with_context(|| format!("cannot resume run `{run}`"))?;
-        println!("resuming {} at epoch {} (update {})", s.run.path().display(), s.trainer.epoch, s.trainer.update);
+        let s =
+            Session::resume(dir, run, t).with_context(|| format!("cannot resume run `{run}`"))?;
+        println!(
+            "resuming {} at epoch {} (update {})",
+            s.run.path().display(),
+            s.trainer.epoch,
+            s.trainer.update
+        );
         s
     } else {
         let name = a.preset.as_deref().unwrap_or(presets::DEFAULT_PRESET);
@@ -41,7 +49,17 @@ pub fn train(dir: &Path, a: &TrainArgs) -> Result<()> {
         }
         let cfg = cfg.with_overrides(&a.sets)?;
         let s = Session::create(dir, cfg, t).context("cannot create the run")?;
-        println!("run {} ({}), seed {}, {} threads", s.run.path().display(), s.trainer.cfg.paper_cell.as_deref().unwrap_or("no paper cell"), s.trainer.cfg.seed, t);
+        println!(
+            "run {} ({}), seed {}, {} threads",
+            s.run.path().display(),
+            s.trainer
+                .cfg
+                .paper_cell
+                .as_deref()
+                .unwrap_or("no paper cell"),
+            s.trainer.cfg.seed,
+            t
+        );
         s
     };
     let stop = install_ctrlc();
@@ -75,7 +93,12 @@ pub fn train(dir: &Path, a: &TrainArgs) -> Result<()> {
         },
     )?;
     match outcome {
-        TrainOutcome::Finished => println!("finished {} epochs in {:.1}s; run saved in {}", epochs, started.elapsed().as_secs_f64(), session.run.path().display()),
+        TrainOutcome::Finished => println!(
+            "finished {} epochs in {:.1}s; run saved in {}",
+            epochs,
+            started.elapsed().as_secs_f64(),
+            session.run.path().display()
+        ),
         TrainOutcome::Stopped => println!(
             "stopped at epoch {} (the partial epoch is discarded); resume with: commnet train --resume {}",
             session.trainer.epoch,
@@ -86,18 +109,37 @@ pub fn train(dir: &Path, a: &TrainArgs) -> Result<()> {
 }
 
 pub fn eval(dir: &Path, a: &EvalArgs) -> Result<()> {
-    let s = Session::open(dir, &a.run, threads(a.threads)).with_context(|| format!("cannot open run `{}`", a.run))?;
+    let s = Session::open(dir, &a.run, threads(a.threads))
+        .with_context(|| format!("cannot open run `{}`", a.run))?;
     let n = a.episodes.unwrap_or(s.trainer.cfg.train.eval_episodes);
     if n == 0 {
         bail!("--episodes must be at least 1");
     }
     let start = Instant::now();
-    let r = s.evaluate(n, a.seed).context("cannot record the evaluation")?;
-    println!("run {} at epoch {}: {} fresh episodes (eval seed {}), {:.1}s", s.run.id(), s.trainer.epoch, r.episodes, a.seed, start.elapsed().as_secs_f64());
-    println!("  score        {:.4}   (levers: (distinct-1)/(m-1), the code's Table 1 metric)", r.score);
-    println!("  paper score  {:.4}   (levers: distinct/m, the paper text's metric)", r.paper_score);
+    let r = s
+        .evaluate(n, a.seed)
+        .context("cannot record the evaluation")?;
+    println!(
+        "run {} at epoch {}: {} fresh episodes (eval seed {}), {:.1}s",
+        s.run.id(),
+        s.trainer.epoch,
+        r.episodes,
+        a.seed,
+        start.elapsed().as_secs_f64()
+    );
+    println!(
+        "  score        {:.4}   (levers: (distinct-1)/(m-1), the code's Table 1 metric)",
+        r.score
+    );
+    println!(
+        "  paper score  {:.4}   (levers: distinct/m, the paper text's metric)",
+        r.paper_score
+    );
     println!("  success      {:.4}", r.success);
-    println!("  failure      {:.4}   95% CI [{:.4}, {:.4}]", r.failure, r.failure_ci95.0, r.failure_ci95.1);
+    println!(
+        "  failure      {:.4}   95% CI [{:.4}, {:.4}]",
+        r.failure, r.failure_ci95.0, r.failure_ci95.1
+    );
     println!("  reward       {:.4}", r.reward);
     if let Some(v) = r.curriculum_value {
         println!("  curriculum   {v:.3}");
@@ -111,17 +153,50 @@ pub fn runs(dir: &Path) -> Result<()> {
         println!("no saved runs in {}", dir.display());
         return Ok(());
     }
-    println!("{:<40} {:<8} {:<14} {:<6} {:<9} {:>7} {:>8} {:>8}", "run", "task", "model", "module", "status", "epochs", "score", "failure");
+    println!(
+        "{:<40} {:<8} {:<14} {:<6} {:<9} {:>7} {:>8} {:>8}",
+        "run", "task", "model", "module", "status", "epochs", "score", "failure"
+    );
     for r in runs {
         match r.summary {
             Ok(s) => {
                 let c = &s.config;
-                let task = c.pointer("/task/name").and_then(|v| v.as_str()).unwrap_or("?");
-                let kind = c.pointer("/model/kind").and_then(|v| v.as_str()).unwrap_or("?");
-                let module = c.pointer("/model/module").and_then(|v| v.as_str()).unwrap_or("?");
-                let status = s.status.as_ref().map(|st| format!("{:?}", st.state).to_lowercase()).unwrap_or_else(|| "-".into());
-                let get = |k: &str| s.last_metric.as_ref().and_then(|m| m.get(k)).and_then(|v| v.as_f64()).map(|v| format!("{v:.3}")).unwrap_or_else(|| "-".into());
-                println!("{:<40} {:<8} {:<14} {:<6} {:<9} {:>7} {:>8} {:>8}", r.id, task, kind, module, status, s.epochs, get("score"), get("failure"));
+                let task = c
+                    .pointer("/task/name")
+                    .and_then(|v| v.as_str())
+                    .unwrap_or("?");
+                let kind = c
+                    .pointer("/model/kind")
+                    .and_then(|v| v.as_str())
+                    .unwrap_or("?");
+                let module = c
+                    .pointer("/model/module")
+                    .and_then(|v| v.as_str())
+                    .unwrap_or("?");
+                let status = s
+                    .status
+                    .as_ref()
+                    .map(|st| format!("{:?}", st.state).to_lowercase())
+                    .unwrap_or_else(|| "-".into());
+                let get = |k: &str| {
+                    s.last_metric
+                        .as_ref()
+                        .and_then(|m| m.get(k))
+                        .and_then(|v| v.as_f64())
+                        .map(|v| format!("{v:.3}"))
+                        .unwrap_or_else(|| "-".into())
+                };
+                println!(
+                    "{:<40} {:<8} {:<14} {:<6} {:<9} {:>7} {:>8} {:>8}",
+                    r.id,
+                    task,
+                    kind,
+                    module,
+                    status,
+                    s.epochs,
+                    get("score"),
+                    get("failure")
+                );
             }
             Err(e) => println!("{:<40} ERROR: {e}", r.id),
         }

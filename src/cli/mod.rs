@@ -8,7 +8,11 @@ use clap::{Parser, Subcommand};
 use std::path::PathBuf;
 
 #[derive(Parser, Debug)]
-#[command(name = "commnet", version, about = "CommNet Workbench: train, watch and dissect agents that learn to communicate")]
+#[command(
+    name = "commnet",
+    version,
+    about = "CommNet Workbench: train, watch and dissect agents that learn to communicate"
+)]
 pub struct Cli {
     /// Folder of saved runs.
     #[arg(long, global = true, default_value = "saved_runs")]
@@ -76,5 +80,6 @@ pub struct BenchArgs {
 
 /// Threads to use: the flag, or every core.
 pub fn threads(flag: Option<usize>) -> usize {
-    flag.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get())).max(1)
+    flag.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()))
+        .max(1)
 }

@@ -22,7 +22,11 @@ pub struct LeversConfig {
 
 impl Default for LeversConfig {
     fn default() -> Self {
-        Self { pool: 500, levers: 5, agents: 5 }
+        Self {
+            pool: 500,
+            levers: 5,
+            agents: 5,
+        }
     }
 }
 
@@ -63,8 +67,20 @@ pub struct Levers {
 
 impl Levers {
     pub fn new(cfg: LeversConfig) -> Self {
-        let spec = EnvSpec { n_slots: cfg.agents, input_dim: cfg.pool, action_heads: vec![cfg.levers], max_steps: 1 };
-        Self { ids: vec![0; cfg.agents], pulled: vec![usize::MAX; cfg.agents], cfg, spec, rng: SmallRng::seed_from_u64(0), done: false }
+        let spec = EnvSpec {
+            n_slots: cfg.agents,
+            input_dim: cfg.pool,
+            action_heads: vec![cfg.levers],
+            max_steps: 1,
+        };
+        Self {
+            ids: vec![0; cfg.agents],
+            pulled: vec![usize::MAX; cfg.agents],
+            cfg,
+            spec,
+            rng: SmallRng::seed_from_u64(0),
+            done: false,
+        }
     }
 
     /// The agents' IDs (0-based), drawn independently *with replacement* as in the code's
@@ -93,7 +109,10 @@ impl Levers {
     /// Number of distinct levers pulled.
     pub fn distinct(&self) -> usize {
         let mut seen = vec![false; self.cfg.levers];
-        self.pulled.iter().filter(|&&l| l < self.cfg.levers).for_each(|&l| seen[l] = true);
+        self.pulled
+            .iter()
+            .filter(|&&l| l < self.cfg.levers)
+            .for_each(|&l| seen[l] = true);
         seen.iter().filter(|&&s| s).count()
     }
 
@@ -198,7 +217,11 @@ mod tests {
             code += g.code_score();
             paper += g.paper_score();
         }
-        assert!((code / n as f64 - 0.5904).abs() < 0.005, "{}", code / n as f64);
+        assert!(
+            (code / n as f64 - 0.5904).abs() < 0.005,
+            "{}",
+            code / n as f64
+        );
         assert!((paper / n as f64 - 0.6723).abs() < 0.005);
     }
 

@@ -9,6 +9,8 @@
 //! embedding bag, which equals multiplying the binary vector but is far cheaper.
 
 pub mod levers;
+pub mod render;
+pub mod traffic;
 
 /// What a model must know about an environment to control it.
 #[derive(Clone, Debug, PartialEq, Eq)]

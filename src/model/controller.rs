@@ -102,7 +102,13 @@ impl Controller {
         let mut p = Params::new();
         let init_kind = cfg.init;
         // Weights (out x in) and biases (out x 1): fan_in = the weight's column count.
-        let mut add = |p: &mut Params, name: &str, rows: usize, cols: usize, fan_in: usize, lut: bool| -> ParamId {
+        let mut add = |p: &mut Params,
+                       name: &str,
+                       rows: usize,
+                       cols: usize,
+                       fan_in: usize,
+                       lut: bool|
+         -> ParamId {
             match init_kind {
                 Init::Normal => p.add_normal(name, rows, cols, std, rng),
                 Init::TorchDefault if lut => p.add_normal(name, rows, cols, 1.0, rng),
@@ -121,7 +127,11 @@ impl Controller {
         };
         let enc_out = if deep { d } else { gate * d };
         let enc = add(&mut p, "enc", enc_out, enc_vocab, enc_vocab, deep);
-        let enc_b = if deep { None } else { Some(add(&mut p, "enc_b", enc_out, 1, enc_vocab, false)) };
+        let enc_b = if deep {
+            None
+        } else {
+            Some(add(&mut p, "enc_b", enc_out, 1, enc_vocab, false))
+        };
         let n_modules = match cfg.module {
             ModuleKind::Mlp if cfg.share_hops && !deep => 1,
             ModuleKind::Mlp => cfg.hops,
@@ -168,12 +178,25 @@ impl Controller {
         }
         let mut heads = Vec::new();
         for (i, &n) in task.action_heads.iter().enumerate() {
-            heads.push((add(&mut p, &format!("head{i}"), n, d, d, false), add(&mut p, &format!("head{i}_b"), n, 1, d, false)));
+            heads.push((
+                add(&mut p, &format!("head{i}"), n, d, d, false),
+                add(&mut p, &format!("head{i}_b"), n, 1, d, false),
+            ));
         }
-        let baseline = (add(&mut p, "baseline", 1, d, d, false), add(&mut p, "baseline_b", 1, 1, d, false));
+        let baseline = (
+            add(&mut p, "baseline", 1, d, d, false),
+            add(&mut p, "baseline_b", 1, 1, d, false),
+        );
         let talk = if cfg.kind == ModelKind::Discrete {
             Some((
-                add(&mut p, "talk_in", gate * d, cfg.comm_words, cfg.comm_words, false),
+                add(
+                    &mut p,
+                    "talk_in",
+                    gate * d,
+                    cfg.comm_words,
+                    cfg.comm_words,
+                    false,
+                ),
                 add(&mut p, "talk_out", cfg.comm_words, d, d, false),
                 add(&mut p, "talk_out_b", cfg.comm_words, 1, d, false),
             ))

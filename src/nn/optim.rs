@@ -190,7 +190,11 @@ pub struct Sgd {
 
 impl Sgd {
     pub fn new(lr: f32, anneal: f32) -> Self {
-        Self { lr, anneal, steps: 0 }
+        Self {
+            lr,
+            anneal,
+            steps: 0,
+        }
     }
 
     /// The rate of the next step.

@@ -2,6 +2,7 @@
 //! `--set key=value` overrides that reject unknown keys by name.
 
 use crate::envs::levers::LeversConfig;
+use crate::envs::traffic::TrafficConfig;
 use crate::model::ModelConfig;
 use serde::{Deserialize, Serialize};
 use serde_json::Value;
@@ -12,12 +13,14 @@ use thiserror::Error;
 #[serde(tag = "name", rename_all = "snake_case")]
 pub enum TaskConfig {
     Levers(LeversConfig),
+    Traffic(TrafficConfig),
 }
 
 impl TaskConfig {
     pub fn label(&self) -> &'static str {
         match self {
             TaskConfig::Levers(_) => "levers",
+            TaskConfig::Traffic(_) => "traffic",
         }
     }
 }
@@ -70,7 +73,12 @@ pub enum OptimizerConfig {
     /// Torch RMSProp (notes 4.4): defaults lr 0.003, decay 0.97, eps 1e-8.
     RmsProp { lr: f32, decay: f32, eps: f32 },
     /// Adam with bias correction.
-    Adam { lr: f32, beta1: f32, beta2: f32, eps: f32 },
+    Adam {
+        lr: f32,
+        beta1: f32,
+        beta2: f32,
+        eps: f32,
+    },
     /// Plain SGD with the lever code's annealing lr A / (s - 1 + A) and floor 1e-5 lr (notes 4.7).
     Sgd { lr: f32, anneal: f32 },
 }
@@ -89,7 +97,8 @@ impl Curriculum {
         if self.end_epoch <= self.start_epoch {
             return if epoch >= self.end_epoch { 1.0 } else { 0.0 };
         }
-        ((epoch as f64 - self.start_epoch as f64) / (self.end_epoch - self.start_epoch) as f64).clamp(0.0, 1.0)
+        ((epoch as f64 - self.start_epoch as f64) / (self.end_epoch - self.start_epoch) as f64)
+            .clamp(0.0, 1.0)
     }
 }
 
@@ -100,7 +109,10 @@ pub enum Bptt {
     Full,
     /// The code's truncated BPTT (notes 4.3): losses in chunks of `chunk` steps from the end, each
     /// backpropagated `window` steps beyond the chunk's end.
-    Truncated { window: usize, chunk: usize },
+    Truncated {
+        window: usize,
+        chunk: usize,
+    },
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -132,14 +144,21 @@ impl Default for TrainConfig {
             episodes_per_update: 288,
             updates_per_epoch: 100,
             epochs: 300,
-            optimizer: OptimizerConfig::RmsProp { lr: 0.003, decay: 0.97, eps: 1e-8 },
+            optimizer: OptimizerConfig::RmsProp {
+                lr: 0.003,
+                decay: 0.97,
+                eps: 1e-8,
+            },
             alpha: 0.03,
             baseline: BaselineConfig::Learned,
             returns: ReturnMode::SlotMean,
             loss_scale: LossScale::PerEpisode,
             max_grad_norm: 0.0,
             curriculum: None,
-            bptt: Bptt::Truncated { window: 10, chunk: 4 },
+            bptt: Bptt::Truncated {
+                window: 10,
+                chunk: 4,
+            },
             eval_episodes: 1000,
         }
     }
@@ -186,13 +205,20 @@ impl ExperimentConfig {
     pub fn with_overrides(&self, sets: &[String]) -> Result<Self, ConfigError> {
         let mut v = serde_json::to_value(self).map_err(|e| ConfigError::Invalid(e.to_string()))?;
         for s in sets {
-            let (key, raw) = s.split_once('=').ok_or_else(|| ConfigError::BadSet(s.clone()))?;
+            let (key, raw) = s
+                .split_once('=')
+                .ok_or_else(|| ConfigError::BadSet(s.clone()))?;
             let key = key.trim();
-            let value: Value = serde_json::from_str(raw).unwrap_or_else(|_| Value::String(raw.to_string()));
+            let value: Value =
+                serde_json::from_str(raw).unwrap_or_else(|_| Value::String(raw.to_string()));
             set_path(&mut v, key, value)?;
             // Re-check after every key so the error names the key that broke it.
-            serde_json::from_value::<ExperimentConfig>(v.clone())
-                .map_err(|e| ConfigError::BadValue { key: key.to_string(), message: e.to_string() })?;
+            serde_json::from_value::<ExperimentConfig>(v.clone()).map_err(|e| {
+                ConfigError::BadValue {
+                    key: key.to_string(),
+                    message: e.to_string(),
+                }
+            })?;
         }
         serde_json::from_value(v).map_err(|e| ConfigError::Invalid(e.to_string()))
     }
@@ -204,14 +230,26 @@ fn set_path(root: &mut Value, key: &str, value: Value) -> Result<(), ConfigError
     for (i, part) in parts.iter().enumerate() {
         let obj = match cur {
             Value::Object(m) => m,
-            _ => return Err(ConfigError::UnknownKey { key: key.to_string(), accepted: "(not an object)".into() }),
+            _ => {
+                return Err(ConfigError::UnknownKey {
+                    key: key.to_string(),
+                    accepted: "(not an object)".into(),
+                });
+            }
         };
         if !obj.contains_key(*part) {
             // Optional fields serialised as null still appear; a missing key is unknown.
             let mut keys: Vec<&String> = obj.keys().collect();
             keys.sort();
-            let accepted = keys.iter().map(|k| k.as_str()).collect::<Vec<_>>().join(", ");
-            return Err(ConfigError::UnknownKey { key: key.to_string(), accepted });
+            let accepted = keys
+                .iter()
+                .map(|k| k.as_str())
+                .collect::<Vec<_>>()
+                .join(", ");
+            return Err(ConfigError::UnknownKey {
+                key: key.to_string(),
+                accepted,
+            });
         }
         if i + 1 == parts.len() {
             obj.insert(part.to_string(), value);
@@ -243,14 +281,29 @@ mod tests {
 
     #[test]
     fn overrides_apply_and_unknown_keys_are_named() {
-        let c = base().with_overrides(&["model.hidden=64".into(), "train.epochs=3".into(), "model.kind=independent".into()]).unwrap();
+        let c = base()
+            .with_overrides(&[
+                "model.hidden=64".into(),
+                "train.epochs=3".into(),
+                "model.kind=independent".into(),
+            ])
+            .unwrap();
         assert_eq!(c.model.hidden, 64);
         assert_eq!(c.train.epochs, 3);
-        let e = base().with_overrides(&["model.hiden=3".into()]).unwrap_err().to_string();
+        let e = base()
+            .with_overrides(&["model.hiden=3".into()])
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("model.hiden") && e.contains("hidden"), "{e}");
-        let e = base().with_overrides(&["model.kind=telepathy".into()]).unwrap_err().to_string();
+        let e = base()
+            .with_overrides(&["model.kind=telepathy".into()])
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("model.kind") && e.contains("comm_net"), "{e}");
-        let e = base().with_overrides(&["seed".into()]).unwrap_err().to_string();
+        let e = base()
+            .with_overrides(&["seed".into()])
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("key=value"));
     }
 
@@ -260,12 +313,18 @@ mod tests {
         let s = serde_json::to_string(&c).unwrap();
         assert_eq!(serde_json::from_str::<ExperimentConfig>(&s).unwrap(), c);
         let bad = s.replace("\"pool\":500", "\"pool\":500,\"poool\":1");
-        assert!(serde_json::from_str::<ExperimentConfig>(&bad).is_err(), "unknown task field rejected");
+        assert!(
+            serde_json::from_str::<ExperimentConfig>(&bad).is_err(),
+            "unknown task field rejected"
+        );
     }
 
     #[test]
     fn curriculum_matches_train_lua() {
-        let c = Curriculum { start_epoch: 100, end_epoch: 200 };
+        let c = Curriculum {
+            start_epoch: 100,
+            end_epoch: 200,
+        };
         assert_eq!(c.hardness(1), 0.0);
         assert_eq!(c.hardness(150), 0.5);
         assert_eq!(c.hardness(250), 1.0);

@@ -1,8 +1,8 @@
 //! `train`: rollouts, losses, curricula and the training loop, on [`crate::model`].
 
 pub mod config;
-pub mod rollout;
 pub mod presets;
+pub mod rollout;
 pub mod seeds;
 pub mod trainer;
 

@@ -5,10 +5,26 @@ use super::config::{ConfigError, ExperimentConfig};
 
 /// (name, JSON) of every shipped preset.
 pub const PRESETS: &[(&str, &str)] = &[
-    ("levers-commnet-supervised", include_str!("../../assets/presets/levers-commnet-supervised.json")),
-    ("levers-commnet-reinforce", include_str!("../../assets/presets/levers-commnet-reinforce.json")),
-    ("levers-independent-supervised", include_str!("../../assets/presets/levers-independent-supervised.json")),
-    ("levers-independent-reinforce", include_str!("../../assets/presets/levers-independent-reinforce.json")),
+    (
+        "levers-commnet-supervised",
+        include_str!("../../assets/presets/levers-commnet-supervised.json"),
+    ),
+    (
+        "levers-commnet-reinforce",
+        include_str!("../../assets/presets/levers-commnet-reinforce.json"),
+    ),
+    (
+        "levers-independent-supervised",
+        include_str!("../../assets/presets/levers-independent-supervised.json"),
+    ),
+    (
+        "levers-independent-reinforce",
+        include_str!("../../assets/presets/levers-independent-reinforce.json"),
+    ),
+    (
+        "traffic-medium-commnet-mlp",
+        include_str!("../../assets/presets/traffic-medium-commnet-mlp.json"),
+    ),
 ];
 
 /// The default experiment of `commnet` with no arguments.
@@ -20,10 +36,14 @@ pub fn names() -> Vec<&'static str> {
 
 /// Load a preset by name.
 pub fn load(name: &str) -> Result<ExperimentConfig, ConfigError> {
-    let (_, json) = PRESETS
-        .iter()
-        .find(|(n, _)| *n == name)
-        .ok_or_else(|| ConfigError::UnknownPreset { name: name.to_string(), available: names().join(", ") })?;
+    let (_, json) =
+        PRESETS
+            .iter()
+            .find(|(n, _)| *n == name)
+            .ok_or_else(|| ConfigError::UnknownPreset {
+                name: name.to_string(),
+                available: names().join(", "),
+            })?;
     serde_json::from_str(json).map_err(|e| ConfigError::Invalid(format!("preset {name}: {e}")))
 }
 
@@ -36,6 +56,11 @@ mod tests {
             assert_eq!(&c.name, name);
             assert!(c.paper_cell.is_some(), "{name} names its paper cell");
         }
-        assert!(super::load("nope").unwrap_err().to_string().contains("levers-commnet-reinforce"));
+        assert!(
+            super::load("nope")
+                .unwrap_err()
+                .to_string()
+                .contains("levers-commnet-reinforce")
+        );
     }
 }

@@ -156,23 +156,42 @@ impl Shard {
 
     /// Play this shard's episodes and, unless evaluating, backpropagate the loss into
     /// `self.tape`'s parameter gradients (which the caller zeroes).
-    pub fn run(&mut self, model: &Controller, plan: &UpdatePlan, observer: &mut dyn FnMut(StepView<'_, '_>)) -> ShardStats {
+    pub fn run(
+        &mut self,
+        model: &Controller,
+        plan: &UpdatePlan,
+        observer: &mut dyn FnMut(StepView<'_, '_>),
+    ) -> ShardStats {
         let n_ep = self.envs.len();
         if n_ep == 0 {
             return ShardStats::default();
         }
         let spec = self.envs[0].spec().clone();
         let (j_slots, t_max, n_heads) = (spec.n_slots, spec.max_steps, spec.action_heads.len());
-        let stream = if plan.eval { seeds::EVAL } else { seeds::EPISODE };
+        let stream = if plan.eval {
+            seeds::EVAL
+        } else {
+            seeds::EPISODE
+        };
         for (e, env) in self.envs.iter_mut().enumerate() {
             let ge = (plan.first_episode + e) as u64;
             env.reset(seeds::derive(plan.seed, stream, plan.update, ge));
-            self.rngs[e] = SmallRng::seed_from_u64(seeds::derive(plan.seed, seeds::ACTIONS + stream * 16, plan.update, ge));
+            self.rngs[e] = SmallRng::seed_from_u64(seeds::derive(
+                plan.seed,
+                seeds::ACTIONS + stream * 16,
+                plan.update,
+                ge,
+            ));
         }
         let all_slots = model.needs_all_slots();
         let delayed = model.comm_is_delayed();
         let range = model.spec.cfg.comm_range;
-        for v in [&mut self.col_ep, &mut self.col_slot, &mut self.col_act, &mut self.col_words] {
+        for v in [
+            &mut self.col_ep,
+            &mut self.col_slot,
+            &mut self.col_act,
+            &mut self.col_words,
+        ] {
             v.clear();
         }
         self.col_alive.clear();
@@ -187,7 +206,10 @@ impl Shard {
         self.prev_words.resize(n_ep * j_slots, 0);
         self.step_rewards.resize(j_slots, 0.0);
         self.actions.resize(j_slots * n_heads, 0);
-        let mut stats = ShardStats { episodes: n_ep, ..Default::default() };
+        let mut stats = ShardStats {
+            episodes: n_ep,
+            ..Default::default()
+        };
         let mut g = self.tape.graph(&model.params);
         let mut carry = Carry::default();
         let mut done = vec![false; n_ep];
@@ -223,21 +245,51 @@ impl Shard {
             stats.agent_steps += self.alive_now.iter().filter(|&&a| a).count() as u64;
             // 2. This step's communication graph: the alive agents of the same episode, within
             // range when local (Chebyshev distance, notes 3.2).
-            build_graph(&mut self.graph_now, &self.groups, &self.alive_now, range, |c| {
-                let e = self.col_ep[col_start + c] as usize;
-                self.envs[e].position(self.col_slot[col_start + c] as usize)
-            });
+            build_graph(
+                &mut self.graph_now,
+                &self.groups,
+                &self.alive_now,
+                range,
+                |c| {
+                    let e = self.col_ep[col_start + c] as usize;
+                    self.envs[e].position(self.col_slot[col_start + c] as usize)
+                },
+            );
             let mark = g.mark();
-            let graph = if delayed { &self.graph_prev } else { &self.graph_now };
-            let batch = StepBatch { offsets: &self.offsets, idx: &self.idx, slots: &self.slots, graph, episodes: n_ep };
+            let graph = if delayed {
+                &self.graph_prev
+            } else {
+                &self.graph_now
+            };
+            let batch = StepBatch {
+                offsets: &self.offsets,
+                idx: &self.idx,
+                slots: &self.slots,
+                graph,
+                episodes: n_ep,
+            };
             let col_ep = &self.col_ep[col_start..];
             let rngs = &mut self.rngs;
-            let mut sample = |c: usize, lp: &[f32]| sample_log_probs(&mut rngs[col_ep[c] as usize], lp) as u32;
-            let prev_words = if delayed && model.spec.cfg.kind == crate::model::ModelKind::Discrete { Some(&self.prev_words[..]) } else { None };
-            let out = model.step(&mut g, &batch, carry, prev_words, &mut self.scratch, &mut sample);
+            let mut sample =
+                |c: usize, lp: &[f32]| sample_log_probs(&mut rngs[col_ep[c] as usize], lp) as u32;
+            let prev_words = if delayed && model.spec.cfg.kind == crate::model::ModelKind::Discrete
+            {
+                Some(&self.prev_words[..])
+            } else {
+                None
+            };
+            let out = model.step(
+                &mut g,
+                &batch,
+                carry,
+                prev_words,
+                &mut self.scratch,
+                &mut sample,
+            );
             carry = out.carry;
             // 3. Sample actions per column (the code samples, even at test time, notes 3.1).
-            self.col_act.resize(self.col_act.len() + n_cols * n_heads, 0);
+            self.col_act
+                .resize(self.col_act.len() + n_cols * n_heads, 0);
             let act_base = col_start * n_heads;
             for (h, &lp) in out.log_probs.iter().enumerate() {
                 let m = g.value(lp);
@@ -255,7 +307,16 @@ impl Shard {
             if delayed && let Some(w) = out.words.last() {
                 self.prev_words.copy_from_slice(&w.words);
             }
-            observer(StepView { t, col_ep: &self.col_ep[col_start..], col_slot: &self.col_slot[col_start..], alive: &self.alive_now, actions: &self.col_act[act_base..], graph: &g, out: &out, envs: &self.envs });
+            observer(StepView {
+                t,
+                col_ep: &self.col_ep[col_start..],
+                col_slot: &self.col_slot[col_start..],
+                alive: &self.alive_now,
+                actions: &self.col_act[act_base..],
+                graph: &g,
+                out: &out,
+                envs: &self.envs,
+            });
             self.recs.push(StepRec {
                 col_start,
                 col_end: col_start + n_cols,
@@ -276,7 +337,8 @@ impl Shard {
                 for _ in self.groups[e].clone() {
                     let j = self.col_slot[col_start + c] as usize;
                     for h in 0..n_heads {
-                        self.actions[j * n_heads + h] = self.col_act[act_base + c * n_heads + h] as usize;
+                        self.actions[j * n_heads + h] =
+                            self.col_act[act_base + c * n_heads + h] as usize;
                     }
                     c += 1;
                 }
@@ -292,10 +354,16 @@ impl Shard {
             // 5. The graph the recurrent modules hear next step: this step's activity, the
             // positions after the update (notes 3.2, 4.1 step 5).
             if delayed {
-                build_graph(&mut self.graph_prev, &self.groups, &self.alive_now, range, |c| {
-                    let e = self.col_ep[col_start + c] as usize;
-                    self.envs[e].position(self.col_slot[col_start + c] as usize)
-                });
+                build_graph(
+                    &mut self.graph_prev,
+                    &self.groups,
+                    &self.alive_now,
+                    range,
+                    |c| {
+                        let e = self.col_ep[col_start + c] as usize;
+                        self.envs[e].position(self.col_slot[col_start + c] as usize)
+                    },
+                );
             }
             if done.iter().all(|&d| d) {
                 break;
@@ -310,12 +378,24 @@ impl Shard {
             stats.successes += env.success() as usize;
             stats.score += env.score();
             stats.paper_score += env.paper_score();
-            let total: f32 = self.rewards[e * t_max * j_slots..(e + 1) * t_max * j_slots].iter().sum::<f32>()
-                + self.terminal[e * j_slots..(e + 1) * j_slots].iter().sum::<f32>();
+            let total: f32 = self.rewards[e * t_max * j_slots..(e + 1) * t_max * j_slots]
+                .iter()
+                .sum::<f32>()
+                + self.terminal[e * j_slots..(e + 1) * j_slots]
+                    .iter()
+                    .sum::<f32>();
             stats.reward += total as f64;
         }
         if plan.method == Method::Supervised {
-            return supervised_loss(&mut g, &self.envs, &self.recs[0], &mut self.targets, &mut self.weights, plan, stats);
+            return supervised_loss(
+                &mut g,
+                &self.envs,
+                &self.recs[0],
+                &mut self.targets,
+                &mut self.weights,
+                plan,
+                stats,
+            );
         }
         // Returns: R_t(e, j) = team reward-to-go from t, averaged over the N_max slots (code) or
         // summed (paper), times the agent's activity at t (notes 4.2).
@@ -371,7 +451,8 @@ impl Shard {
             let mut nodes = Vec::new();
             for (h, &lp) in rec.log_probs.iter().enumerate() {
                 self.targets.clear();
-                self.targets.extend((0..n_cols).map(|c| self.col_act[(rec.col_start + c) * n_heads + h]));
+                self.targets
+                    .extend((0..n_cols).map(|c| self.col_act[(rec.col_start + c) * n_heads + h]));
                 let chosen = g.gather(lp, &self.targets);
                 nodes.push(g.weighted_sum(chosen, &self.weights));
             }
@@ -432,10 +513,17 @@ fn supervised_loss(
     targets.clear();
     let mut t = Vec::new();
     for env in envs {
-        assert!(env.supervised_targets(&mut t), "this task has no supervised targets");
+        assert!(
+            env.supervised_targets(&mut t),
+            "this task has no supervised targets"
+        );
         targets.extend_from_slice(&t);
     }
-    assert_eq!(targets.len(), n_cols, "supervised training needs every slot alive");
+    assert_eq!(
+        targets.len(),
+        n_cols,
+        "supervised training needs every slot alive"
+    );
     let total_agents = (plan.total_episodes * j_slots) as f32;
     let chosen = g.gather(rec.log_probs[0], targets);
     stats.xent = -g.value(chosen).iter().map(|&v| v as f64).sum::<f64>();
@@ -485,7 +573,9 @@ pub fn build_graph(
                                 continue;
                             }
                             let near = match (pr, pos(s)) {
-                                (Some((y1, x1)), Some((y2, x2))) => (y1 - y2).abs().max((x1 - x2).abs()) <= r as i32,
+                                (Some((y1, x1)), Some((y2, x2))) => {
+                                    (y1 - y2).abs().max((x1 - x2).abs()) <= r as i32
+                                }
                                 _ => true,
                             };
                             if near {

@@ -7,6 +7,7 @@ use super::rollout::{Shard, ShardStats, StepView, UpdatePlan};
 use super::seeds;
 use crate::envs::Env;
 use crate::envs::levers::Levers;
+use crate::envs::traffic::TrafficJunction;
 use crate::model::{Controller, ModelConfigError, TaskShape};
 use crate::nn::{Adam, Mat, Optimizer, RmsProp, Sgd, clip_global_norm};
 use rand::SeedableRng;
@@ -23,7 +24,9 @@ pub enum TrainError {
     Model(#[from] ModelConfigError),
     #[error("invalid configuration: {0}")]
     Config(String),
-    #[error("non-finite loss or gradient at update {update} (epoch {epoch}); the update was not applied")]
+    #[error(
+        "non-finite loss or gradient at update {update} (epoch {epoch}); the update was not applied"
+    )]
     NonFinite { epoch: usize, update: u64 },
     #[error("checkpoint does not fit this model: {0}")]
     Checkpoint(String),
@@ -92,6 +95,9 @@ pub fn wilson95(k: usize, n: usize) -> (f64, f64) {
 pub fn make_env(task: &TaskConfig) -> Box<dyn Env> {
     match task {
         TaskConfig::Levers(c) => Box::new(Levers::new(c.clone())),
+        TaskConfig::Traffic(c) => {
+            Box::new(TrafficJunction::new(c.clone()).expect("validated by validate_task"))
+        }
     }
 }
 
@@ -99,13 +105,23 @@ pub fn make_env(task: &TaskConfig) -> Box<dyn Env> {
 pub fn validate_task(task: &TaskConfig) -> Result<(), TrainError> {
     match task {
         TaskConfig::Levers(c) => c.validate().map_err(|e| TrainError::Config(e.to_string())),
+        TaskConfig::Traffic(c) => c
+            .validate()
+            .map_err(|e| TrainError::Config(format!("task.{e}"))),
     }
 }
 
 fn make_optimizer(cfg: &OptimizerConfig, model: &Controller) -> Box<dyn Optimizer> {
     match *cfg {
-        OptimizerConfig::RmsProp { lr, decay, eps } => Box::new(RmsProp::new(&model.params, lr, decay, eps)),
-        OptimizerConfig::Adam { lr, beta1, beta2, eps } => Box::new(Adam::new(&model.params, lr, beta1, beta2, eps)),
+        OptimizerConfig::RmsProp { lr, decay, eps } => {
+            Box::new(RmsProp::new(&model.params, lr, decay, eps))
+        }
+        OptimizerConfig::Adam {
+            lr,
+            beta1,
+            beta2,
+            eps,
+        } => Box::new(Adam::new(&model.params, lr, beta1, beta2, eps)),
         OptimizerConfig::Sgd { lr, anneal } => Box::new(Sgd::new(lr, anneal)),
     }
 }
@@ -145,22 +161,49 @@ impl Trainer {
         validate_task(&cfg.task)?;
         let t = &cfg.train;
         if t.episodes_per_update == 0 || t.updates_per_epoch == 0 {
-            return Err(TrainError::Config("train.episodes_per_update and train.updates_per_epoch must be at least 1".into()));
+            return Err(TrainError::Config(
+                "train.episodes_per_update and train.updates_per_epoch must be at least 1".into(),
+            ));
         }
         let probe = make_env(&cfg.task);
         let spec = probe.spec().clone();
         if t.method == Method::Supervised && !probe.supervised_targets(&mut Vec::new()) {
-            return Err(TrainError::Config(format!("train.method = supervised: task `{}` has no supervised targets", cfg.task.label())));
+            return Err(TrainError::Config(format!(
+                "train.method = supervised: task `{}` has no supervised targets",
+                cfg.task.label()
+            )));
         }
-        let task = TaskShape { input_dim: spec.input_dim, action_heads: spec.action_heads.clone(), n_slots: spec.n_slots };
+        let task = TaskShape {
+            input_dim: spec.input_dim,
+            action_heads: spec.action_heads.clone(),
+            n_slots: spec.n_slots,
+        };
         let mspec = cfg.model.validate(&task)?;
-        let model = Controller::new(mspec, &mut SmallRng::seed_from_u64(seeds::derive(cfg.seed, seeds::INIT, 0, 0)));
+        let model = Controller::new(
+            mspec,
+            &mut SmallRng::seed_from_u64(seeds::derive(cfg.seed, seeds::INIT, 0, 0)),
+        );
         let opt = make_optimizer(&t.optimizer, &model);
         let threads = threads.max(1);
-        let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().map_err(|e| TrainError::Threads(threads, e.to_string()))?;
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .map_err(|e| TrainError::Threads(threads, e.to_string()))?;
         let shards = Self::make_shards(&cfg.task, t.episodes_per_update, threads);
         let grads = model.params.zeros_like();
-        let mut tr = Self { cfg, model, opt, shards, pool, grads, threads, epoch: 0, update: 0, ma_baseline: 0.0, wall_s: 0.0 };
+        let mut tr = Self {
+            cfg,
+            model,
+            opt,
+            shards,
+            pool,
+            grads,
+            threads,
+            epoch: 0,
+            update: 0,
+            ma_baseline: 0.0,
+            wall_s: 0.0,
+        };
         tr.apply_curriculum(1);
         Ok(tr)
     }
@@ -248,7 +291,10 @@ impl Trainer {
         stats.iter().for_each(|s| total.merge(s));
         let norm = clip_global_norm(&mut self.grads, self.cfg.train.max_grad_norm);
         if !norm.is_finite() || !total.loss.is_finite() {
-            return Err(TrainError::NonFinite { epoch: self.epoch + 1, update: self.update });
+            return Err(TrainError::NonFinite {
+                epoch: self.epoch + 1,
+                update: self.update,
+            });
         }
         self.opt.step(&mut self.model.params, &self.grads);
         if let BaselineConfig::MovingAverage { decay } = self.cfg.train.baseline
@@ -264,7 +310,11 @@ impl Trainer {
     /// Run one epoch of `updates_per_epoch` updates. Returns `Ok(None)` if `stop` was raised
     /// before the epoch completed: the partial epoch is discarded by the caller's resume logic
     /// (the model has moved, so callers must not checkpoint it as a completed epoch).
-    pub fn run_epoch(&mut self, stop: &AtomicBool, mut on_update: impl FnMut(u64, &ShardStats)) -> Result<Option<EpochMetrics>, TrainError> {
+    pub fn run_epoch(
+        &mut self,
+        stop: &AtomicBool,
+        mut on_update: impl FnMut(u64, &ShardStats),
+    ) -> Result<Option<EpochMetrics>, TrainError> {
         let epoch = self.epoch + 1;
         self.apply_curriculum(epoch);
         let start = Instant::now();
@@ -282,16 +332,32 @@ impl Trainer {
         self.wall_s += dt;
         self.epoch = epoch;
         let eps = total.episodes.max(1) as f64;
-        let cv = self.shards.first().and_then(|s| s.envs.first()).and_then(|e| e.curriculum_value());
-        let j = self.shards.first().and_then(|s| s.envs.first()).map_or(1, |e| e.spec().n_slots) as f64;
+        let cv = self
+            .shards
+            .first()
+            .and_then(|s| s.envs.first())
+            .and_then(|e| e.curriculum_value());
+        let j = self
+            .shards
+            .first()
+            .and_then(|s| s.envs.first())
+            .map_or(1, |e| e.spec().n_slots) as f64;
         Ok(Some(EpochMetrics {
             epoch,
             updates: self.update,
             success: total.successes as f64 / eps,
             failure: 1.0 - total.successes as f64 / eps,
             reward: total.reward / eps,
-            baseline_loss: if total.return_count > 0 { total.baseline_sq / total.return_count as f64 } else { 0.0 },
-            alive: if total.episode_steps > 0 { total.agent_steps as f64 / total.episode_steps as f64 } else { 0.0 },
+            baseline_loss: if total.return_count > 0 {
+                total.baseline_sq / total.return_count as f64
+            } else {
+                0.0
+            },
+            alive: if total.episode_steps > 0 {
+                total.agent_steps as f64 / total.episode_steps as f64
+            } else {
+                0.0
+            },
             score: total.score / eps,
             paper_score: total.paper_score / eps,
             xent: total.xent / (eps * j),
@@ -326,13 +392,20 @@ impl Trainer {
         }
         let model = &self.model;
         let stats: Vec<ShardStats> = self.pool.install(|| {
-            shards.par_iter_mut().zip(plans.par_iter()).map(|(s, plan)| s.run(model, plan, &mut |_: StepView<'_, '_>| {})).collect()
+            shards
+                .par_iter_mut()
+                .zip(plans.par_iter())
+                .map(|(s, plan)| s.run(model, plan, &mut |_: StepView<'_, '_>| {}))
+                .collect()
         });
         let mut total = ShardStats::default();
         stats.iter().for_each(|s| total.merge(s));
         let n = total.episodes.max(1) as f64;
         let fails = total.episodes - total.successes;
-        let cv = shards.first().and_then(|s| s.envs.first()).and_then(|e| e.curriculum_value());
+        let cv = shards
+            .first()
+            .and_then(|s| s.envs.first())
+            .and_then(|e| e.curriculum_value());
         EvalReport {
             episodes: total.episodes,
             success: total.successes as f64 / n,
@@ -348,7 +421,13 @@ impl Trainer {
 
     /// State to checkpoint besides the parameters and optimiser tensors.
     pub fn state(&self) -> TrainerState {
-        TrainerState { epoch: self.epoch, update: self.update, ma_baseline: self.ma_baseline, optimizer_steps: self.opt.steps(), wall_s: self.wall_s }
+        TrainerState {
+            epoch: self.epoch,
+            update: self.update,
+            ma_baseline: self.ma_baseline,
+            optimizer_steps: self.opt.steps(),
+            wall_s: self.wall_s,
+        }
     }
 
     pub fn optimizer_state(&self) -> Vec<&Mat> {
@@ -356,19 +435,38 @@ impl Trainer {
     }
 
     /// Restore a checkpoint: parameters by name, optimiser state in order, counters.
-    pub fn restore(&mut self, st: &TrainerState, params: Vec<(String, Mat)>, opt_state: Vec<Mat>) -> Result<(), TrainError> {
+    pub fn restore(
+        &mut self,
+        st: &TrainerState,
+        params: Vec<(String, Mat)>,
+        opt_state: Vec<Mat>,
+    ) -> Result<(), TrainError> {
         if params.len() != self.model.params.len() {
-            return Err(TrainError::Checkpoint(format!("{} parameters saved, the model has {}", params.len(), self.model.params.len())));
+            return Err(TrainError::Checkpoint(format!(
+                "{} parameters saved, the model has {}",
+                params.len(),
+                self.model.params.len()
+            )));
         }
         for (name, m) in params {
-            let id = self.model.params.find(&name).ok_or_else(|| TrainError::Checkpoint(format!("unknown parameter `{name}`")))?;
+            let id = self
+                .model
+                .params
+                .find(&name)
+                .ok_or_else(|| TrainError::Checkpoint(format!("unknown parameter `{name}`")))?;
             if self.model.params.get(id).shape() != m.shape() {
-                return Err(TrainError::Checkpoint(format!("parameter `{name}`: saved {:?}, model {:?}", m.shape(), self.model.params.get(id).shape())));
+                return Err(TrainError::Checkpoint(format!(
+                    "parameter `{name}`: saved {:?}, model {:?}",
+                    m.shape(),
+                    self.model.params.get(id).shape()
+                )));
             }
             *self.model.params.get_mut(id) = m;
         }
         if !self.opt.load_state(opt_state, st.optimizer_steps) {
-            return Err(TrainError::Checkpoint("optimiser state does not match the parameters".into()));
+            return Err(TrainError::Checkpoint(
+                "optimiser state does not match the parameters".into(),
+            ));
         }
         self.epoch = st.epoch;
         self.update = st.update;
@@ -380,7 +478,13 @@ impl Trainer {
 
     /// Play episodes with the current policy, calling `observer` at every step (recording,
     /// live views). Episodes come from the evaluation stream `eval_seed`.
-    pub fn play(&self, episodes: usize, eval_seed: u64, hardness: f64, observer: &mut dyn FnMut(StepView<'_, '_>)) -> ShardStats {
+    pub fn play(
+        &self,
+        episodes: usize,
+        eval_seed: u64,
+        hardness: f64,
+        observer: &mut dyn FnMut(StepView<'_, '_>),
+    ) -> ShardStats {
         let mut shard = Shard::new((0..episodes).map(|_| make_env(&self.cfg.task)).collect());
         for e in &mut shard.envs {
             e.set_curriculum(hardness);

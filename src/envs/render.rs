@@ -1,0 +1,146 @@
+//! A task-independent character grid: what an environment looks like, for the TUI (which maps
+//! each [`CellStyle`] to terminal colours) and for the CLI `play` command (which prints
+//! [`TextGrid::to_plain_string`]).
+//!
+//! Deliberately free of terminal types: `envs` depends on nothing else, so the grid carries
+//! only characters and a small semantic style per character.
+
+use std::fmt;
+
+/// What a character depicts; front ends choose the actual colours.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Default)]
+pub enum CellStyle {
+    /// Off-road background.
+    #[default]
+    Empty,
+    /// A road cell.
+    Road,
+    /// A road cell where agents enter the map.
+    Source,
+    /// An obstacle or wall.
+    Block,
+    /// An agent acting normally. `color_index` is the agent's slot index; front ends take it
+    /// modulo their palette size.
+    Car { color_index: u8 },
+    /// An agent that chose to stay put (traffic: brake) on the last step.
+    Braking { color_index: u8 },
+    /// A cell where agents overlap or collided.
+    Collision,
+    /// Anything a front end wants to emphasise (a selected agent, its vision window...).
+    Highlight,
+}
+
+/// One character of a [`TextGrid`].
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub struct GridCell {
+    pub ch: char,
+    pub style: CellStyle,
+}
+
+impl GridCell {
+    /// A blank background character.
+    pub const BLANK: GridCell = GridCell {
+        ch: ' ',
+        style: CellStyle::Empty,
+    };
+}
+
+/// A `width x height` block of styled characters, row-major (`cells[row * width + column]`).
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct TextGrid {
+    /// Characters per row.
+    pub width: usize,
+    /// Number of rows.
+    pub height: usize,
+    /// `width * height` characters, row by row.
+    pub cells: Vec<GridCell>,
+}
+
+impl TextGrid {
+    /// A grid of blanks.
+    pub fn new(width: usize, height: usize) -> TextGrid {
+        TextGrid {
+            width,
+            height,
+            cells: vec![GridCell::BLANK; width * height],
+        }
+    }
+
+    /// The character at (`row`, `col`), if inside.
+    pub fn get(&self, row: usize, col: usize) -> Option<&GridCell> {
+        if row < self.height && col < self.width {
+            self.cells.get(row * self.width + col)
+        } else {
+            None
+        }
+    }
+
+    /// Set one character; outside positions are ignored.
+    pub fn set(&mut self, row: usize, col: usize, cell: GridCell) {
+        if row < self.height && col < self.width {
+            self.cells[row * self.width + col] = cell;
+        }
+    }
+
+    /// Write `text` from (`row`, `col`) rightwards in one style, clipped at the right edge.
+    pub fn put_str(&mut self, row: usize, col: usize, text: &str, style: CellStyle) {
+        for (i, ch) in text.chars().enumerate() {
+            self.set(row, col + i, GridCell { ch, style });
+        }
+    }
+
+    /// Restyle `len` characters from (`row`, `col`), keeping their characters (for example to
+    /// highlight a selected cell).
+    pub fn restyle(&mut self, row: usize, col: usize, len: usize, style: CellStyle) {
+        for c in col..col + len {
+            if row < self.height && c < self.width {
+                self.cells[row * self.width + c].style = style;
+            }
+        }
+    }
+
+    /// One row's characters.
+    pub fn row_string(&self, row: usize) -> String {
+        if row >= self.height {
+            return String::new();
+        }
+        self.cells[row * self.width..(row + 1) * self.width]
+            .iter()
+            .map(|c| c.ch)
+            .collect()
+    }
+
+    /// The characters only, rows separated by `\n` (no trailing newline).
+    pub fn to_plain_string(&self) -> String {
+        (0..self.height)
+            .map(|r| self.row_string(r))
+            .collect::<Vec<_>>()
+            .join("\n")
+    }
+}
+
+impl fmt::Display for TextGrid {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(&self.to_plain_string())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn grid_writes_and_prints() {
+        let mut g = TextGrid::new(4, 2);
+        g.put_str(0, 1, "ab", CellStyle::Road);
+        g.put_str(1, 2, "xyz", CellStyle::Collision); // clipped
+        g.set(5, 5, GridCell::BLANK); // ignored
+        assert_eq!(g.to_plain_string(), " ab \n  xy");
+        assert_eq!(g.get(0, 1).map(|c| c.style), Some(CellStyle::Road));
+        assert_eq!(g.get(1, 3).map(|c| c.ch), Some('y'));
+        assert_eq!(g.get(2, 0), None);
+        g.restyle(0, 0, 10, CellStyle::Highlight);
+        assert_eq!(g.get(0, 3).map(|c| c.style), Some(CellStyle::Highlight));
+        assert_eq!(g.to_string(), g.to_plain_string());
+    }
+}

@@ -1,0 +1,205 @@
+//! Whole-system behaviour: determinism of episodes and weights, exact resume, and errors that
+//! name the broken file.
+
+use commnet::session::{Session, TrainOutcome};
+use commnet::train::{ExperimentConfig, Trainer, presets};
+use std::sync::atomic::{AtomicBool, Ordering};
+
+/// A small lever experiment that trains in a fraction of a second.
+fn tiny(method: &str, seed: u64) -> ExperimentConfig {
+    presets::load(&format!("levers-commnet-{method}"))
+        .unwrap()
+        .with_overrides(&[
+            "model.hidden=8".into(),
+            "train.episodes_per_update=16".into(),
+            "train.updates_per_epoch=3".into(),
+            "train.epochs=4".into(),
+            format!("seed={seed}"),
+        ])
+        .unwrap()
+}
+
+fn weights(t: &Trainer) -> Vec<Vec<f32>> {
+    t.model
+        .params
+        .values()
+        .iter()
+        .map(|m| m.as_slice().to_vec())
+        .collect()
+}
+
+#[test]
+fn same_seed_and_threads_give_the_same_weights_and_episodes() {
+    for method in ["reinforce", "supervised"] {
+        for threads in [1, 2] {
+            let mut a = Trainer::new(tiny(method, 7), threads).unwrap();
+            let mut b = Trainer::new(tiny(method, 7), threads).unwrap();
+            assert_eq!(weights(&a), weights(&b), "initialisation");
+            for _ in 0..5 {
+                let sa = a.update_once().unwrap();
+                let sb = b.update_once().unwrap();
+                assert_eq!(sa, sb, "{method}/{threads}: episode statistics differ");
+            }
+            assert_eq!(
+                weights(&a),
+                weights(&b),
+                "{method}/{threads}: weights after 5 updates"
+            );
+            let mut c = Trainer::new(tiny(method, 8), threads).unwrap();
+            c.update_once().unwrap();
+            assert_ne!(weights(&a), weights(&c), "another seed gives another run");
+        }
+    }
+}
+
+#[test]
+fn episodes_do_not_depend_on_the_thread_count() {
+    // Episode seeds are derived from (seed, update, episode index), not from the shard, so the
+    // games played and the scores are identical on 1 and 2 threads before any update.
+    let a = Trainer::new(tiny("reinforce", 3), 1).unwrap();
+    let b = Trainer::new(tiny("reinforce", 3), 2).unwrap();
+    let (ra, rb) = (a.evaluate(40, 5, 1.0), b.evaluate(40, 5, 1.0));
+    assert_eq!(ra.episodes, rb.episodes);
+    assert_eq!(ra.success, rb.success);
+    // Scores are summed per shard, so only their float rounding may differ.
+    assert!((ra.score - rb.score).abs() < 1e-12 && (ra.paper_score - rb.paper_score).abs() < 1e-12);
+    assert!((ra.reward - rb.reward).abs() < 1e-9);
+}
+
+/// Metrics lines without their timing fields.
+fn metrics(run: &commnet::runs::RunDir) -> Vec<serde_json::Value> {
+    run.read_metrics::<serde_json::Value>()
+        .unwrap()
+        .into_iter()
+        .map(|mut v| {
+            for k in ["episodes_per_s", "agent_steps_per_s", "epoch_s", "wall_s"] {
+                v.as_object_mut().unwrap().remove(k);
+            }
+            v
+        })
+        .collect()
+}
+
+#[test]
+fn resume_continues_exactly_where_it_stopped() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut whole = Session::create(dir.path(), tiny("reinforce", 11), 2).unwrap();
+    let never = AtomicBool::new(false);
+    assert_eq!(
+        whole.train(&never, |_, _| {}, |_, _| {}).unwrap(),
+        TrainOutcome::Finished
+    );
+
+    let mut cfg = tiny("reinforce", 11);
+    cfg.name = "interrupted".into();
+    let mut part = Session::create(dir.path(), cfg, 2).unwrap();
+    let stop = AtomicBool::new(false);
+    // Stop in the middle of epoch 3: epochs 1-2 are saved, the partial epoch is discarded.
+    let out = part
+        .train(
+            &stop,
+            |_, _| {},
+            |_, _| {
+                if part_epoch_hint() {
+                    stop.store(true, Ordering::SeqCst)
+                }
+            },
+        )
+        .unwrap();
+    assert_eq!(out, TrainOutcome::Stopped);
+    let id = part.run.id().to_string();
+    let stopped_at = part.trainer.epoch;
+    assert!(stopped_at < 4);
+    drop(part);
+    let mut resumed = Session::resume(dir.path(), &id, 2).unwrap();
+    assert_eq!(resumed.trainer.epoch, stopped_at);
+    assert_eq!(
+        resumed.train(&never, |_, _| {}, |_, _| {}).unwrap(),
+        TrainOutcome::Finished
+    );
+    assert_eq!(metrics(&resumed.run), metrics(&whole.run));
+    assert_eq!(weights(&resumed.trainer), weights(&whole.trainer));
+}
+
+/// Raise the stop flag on the 8th update callback (inside epoch 3 with 3 updates per epoch).
+fn part_epoch_hint() -> bool {
+    use std::sync::atomic::AtomicUsize;
+    static N: AtomicUsize = AtomicUsize::new(0);
+    N.fetch_add(1, Ordering::SeqCst) + 1 == 8
+}
+
+#[test]
+fn a_crash_between_metrics_and_checkpoint_is_replayed() {
+    // Simulate the crash window: one metrics line more than the checkpoint knows.
+    let dir = tempfile::tempdir().unwrap();
+    let mut s = Session::create(dir.path(), tiny("supervised", 2), 1).unwrap();
+    let never = AtomicBool::new(false);
+    s.train(&never, |_, _| {}, |_, _| {}).unwrap();
+    let reference = metrics(&s.run);
+    let mut cfg = tiny("supervised", 2);
+    cfg.train.epochs = 2;
+    cfg.name = "crashy".into();
+    let mut c = Session::create(dir.path(), cfg, 1).unwrap();
+    c.train(&never, |_, _| {}, |_, _| {}).unwrap();
+    // Append a bogus "epoch 3" line as if the process died before the checkpoint.
+    c.run
+        .append_metric(&serde_json::json!({"epoch": 3, "bogus": true}))
+        .unwrap();
+    let id = c.run.id().to_string();
+    drop(c);
+    // The run's config says 2 epochs; widen it to 4 by editing the saved config, as a user would.
+    let mut r = Session::resume(dir.path(), &id, 1).unwrap();
+    assert_eq!(
+        r.run.read_metrics::<serde_json::Value>().unwrap().len(),
+        2,
+        "the orphan line is dropped"
+    );
+    r.trainer.cfg.train.epochs = 4;
+    r.train(&never, |_, _| {}, |_, _| {}).unwrap();
+    assert_eq!(metrics(&r.run), reference);
+}
+
+#[test]
+fn broken_files_give_errors_that_name_them_and_nothing_is_overwritten() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut s = Session::create(dir.path(), tiny("supervised", 4), 1).unwrap();
+    let never = AtomicBool::new(false);
+    s.train(&never, |_, _| {}, |_, _| {}).unwrap();
+    let id = s.run.id().to_string();
+    let ckpt = s.run.path().join("checkpoint.bin");
+    let cfg_path = s.run.path().join("config.json");
+    drop(s);
+    // Truncated checkpoint.
+    let bytes = std::fs::read(&ckpt).unwrap();
+    std::fs::write(&ckpt, &bytes[..bytes.len() / 2]).unwrap();
+    let e = Session::resume(dir.path(), &id, 1)
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(e.contains("checkpoint.bin"), "{e}");
+    assert_eq!(
+        std::fs::read(&ckpt).unwrap().len(),
+        bytes.len() / 2,
+        "the broken file is left for the user"
+    );
+    std::fs::write(&ckpt, &bytes).unwrap();
+    // A config from a newer format.
+    let text = std::fs::read_to_string(&cfg_path).unwrap();
+    std::fs::write(
+        &cfg_path,
+        text.replacen("\"format_version\": 1", "\"format_version\": 9", 1),
+    )
+    .unwrap();
+    let e = Session::open(dir.path(), &id, 1).err().unwrap().to_string();
+    assert!(e.contains("config.json") && e.contains("newer"), "{e}");
+    // A config with an unknown key.
+    std::fs::write(&cfg_path, text.replacen("\"epochs\"", "\"epochz\"", 1)).unwrap();
+    let e = Session::open(dir.path(), &id, 1).err().unwrap().to_string();
+    assert!(e.contains("config.json") && e.contains("epochz"), "{e}");
+    // A missing run.
+    let e = Session::open(dir.path(), "no-such-run", 1)
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(e.contains("no-such-run"), "{e}");
+}
