@@ -1,6 +1,7 @@
 //! Lever pulling (paper section 4.2, notes 2.1): m agents drawn from a pool of N see only their
 //! own ID and must each pull a different one of m levers, in a single round.
 
+use super::render::{CellStyle, TextGrid};
 use super::{Env, EnvSpec};
 use rand::rngs::SmallRng;
 use rand::{RngExt, SeedableRng};
@@ -179,6 +180,57 @@ impl Env for Levers {
     fn supervised_targets(&self, out: &mut Vec<u32>) -> bool {
         self.targets(out);
         true
+    }
+
+    /// One line per agent: its ID and, once pulled, its lever drawn on a row of m levers.
+    fn render(&self) -> TextGrid {
+        let m = self.cfg.levers;
+        let width = 16 + 3 * m;
+        let mut g = TextGrid::new(width, self.cfg.agents + 2);
+        let header: String = (0..m).map(|l| format!("L{l:<2}")).collect();
+        g.put_str(0, 16, &header, CellStyle::Road);
+        let mut count = vec![0usize; m];
+        self.pulled
+            .iter()
+            .filter(|&&l| l < m)
+            .for_each(|&l| count[l] += 1);
+        for (j, &id) in self.ids.iter().enumerate() {
+            let row = j + 1;
+            g.put_str(
+                row,
+                0,
+                &format!("agent {j} id {id:>3}"),
+                CellStyle::Car {
+                    color_index: j as u8,
+                },
+            );
+            for l in 0..m {
+                let pulled = self.pulled[j] == l;
+                let style = match (pulled, count[l] > 1) {
+                    (true, true) => CellStyle::Collision,
+                    (true, false) => CellStyle::Car {
+                        color_index: j as u8,
+                    },
+                    _ => CellStyle::Empty,
+                };
+                g.put_str(row, 16 + 3 * l, if pulled { " # " } else { " . " }, style);
+            }
+        }
+        let status = if self.done {
+            format!("{} distinct of {m}", self.distinct())
+        } else {
+            "choosing...".to_string()
+        };
+        g.put_str(self.cfg.agents + 1, 0, &status, CellStyle::Highlight);
+        g
+    }
+
+    fn describe(&self, slot: usize) -> String {
+        format!("id {}", self.ids[slot])
+    }
+
+    fn action_names(&self) -> Vec<String> {
+        (0..self.cfg.levers).map(|l| format!("L{l}")).collect()
     }
 }
 

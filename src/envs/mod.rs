@@ -71,4 +71,27 @@ pub trait Env: Send {
     fn curriculum_value(&self) -> Option<f64> {
         None
     }
+    /// The current state as a styled character grid (the TUI and `commnet play` draw this).
+    fn render(&self) -> render::TextGrid {
+        render::TextGrid::new(0, 0)
+    }
+    /// A short description of a slot's agent (traffic: its route; levers: its ID).
+    fn describe(&self, _slot: usize) -> String {
+        String::new()
+    }
+    /// Where grid cell (row, column), 1-indexed, is drawn in [`Env::render`]'s grid: the
+    /// character row and column of its first character, and characters per cell.
+    fn grid_origin(&self, _cell: (i32, i32)) -> Option<(usize, usize, usize)> {
+        None
+    }
+    /// The agents' vision radius v in cells, for drawing vision windows.
+    fn vision(&self) -> Option<i32> {
+        None
+    }
+    /// Names of the action values of head 0 (for tables).
+    fn action_names(&self) -> Vec<String> {
+        (0..self.spec().action_heads.first().copied().unwrap_or(0))
+            .map(|a| a.to_string())
+            .collect()
+    }
 }

@@ -119,6 +119,10 @@ pub struct Shard {
     targets_f: Vec<f32>,
     wb: Vec<f32>,
     recs: Vec<StepRec>,
+    /// Forced actions (step, episode, slot, head-0 action) applied after sampling: "take the
+    /// wheel". Sampling still draws as usual, so everything else in the episode stays the same
+    /// as without the override up to that step.
+    pub overrides: Vec<(usize, usize, usize, u32)>,
 }
 
 impl Shard {
@@ -151,7 +155,22 @@ impl Shard {
             targets_f: Vec::new(),
             wb: Vec::new(),
             recs: Vec::new(),
+            overrides: Vec::new(),
         }
+    }
+
+    /// Rewards of every slot of episode `e` at step `t` of the last run.
+    pub fn step_rewards(&self, e: usize, t: usize) -> &[f32] {
+        let j = self.envs.first().map_or(0, |x| x.spec().n_slots);
+        let tm = self.envs.first().map_or(0, |x| x.spec().max_steps);
+        let base = (e * tm + t) * j;
+        &self.rewards[base..base + j]
+    }
+
+    /// Terminal rewards of episode `e` in the last run.
+    pub fn terminal(&self, e: usize) -> &[f32] {
+        let j = self.envs.first().map_or(0, |x| x.spec().n_slots);
+        &self.terminal[e * j..(e + 1) * j]
     }
 
     /// Play this shard's episodes and, unless evaluating, backpropagate the loss into
@@ -300,6 +319,17 @@ impl Shard {
                     self.col_act[act_base + c * n_heads + h] = a as u32;
                 }
             }
+            for &(ot, oe, os, oa) in &self.overrides {
+                if ot == t {
+                    for c in 0..n_cols {
+                        if self.col_ep[col_start + c] as usize == oe
+                            && self.col_slot[col_start + c] as usize == os
+                        {
+                            self.col_act[act_base + c * n_heads] = oa;
+                        }
+                    }
+                }
+            }
             let word_start = self.col_words.len();
             for w in &out.words {
                 self.col_words.extend_from_slice(&w.words);
@@ -316,6 +346,11 @@ impl Shard {
                 graph: &g,
                 out: &out,
                 envs: &self.envs,
+                heard: if delayed {
+                    &self.graph_prev
+                } else {
+                    &self.graph_now
+                },
             });
             self.recs.push(StepRec {
                 col_start,
@@ -549,6 +584,8 @@ pub struct StepView<'a, 'g> {
     pub graph: &'a crate::nn::Graph<'g>,
     pub out: &'a crate::model::StepOutput,
     pub envs: &'a [Box<dyn Env>],
+    /// Who each column heard at this step (column indices of this step).
+    pub heard: &'a CommGraph,
 }
 
 /// Build the communication graph over columns: receivers hear the other alive columns of their

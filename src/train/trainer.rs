@@ -485,13 +485,30 @@ impl Trainer {
         hardness: f64,
         observer: &mut dyn FnMut(StepView<'_, '_>),
     ) -> ShardStats {
+        self.play_with(episodes, eval_seed, hardness, &[], observer)
+            .0
+    }
+
+    /// [`Trainer::play`] with forced head-0 actions `(step, episode, slot, action)`; also hands
+    /// back the shard, whose environments hold the episodes' end states and whose
+    /// [`Shard::step_rewards`] gives every step's rewards.
+    pub fn play_with(
+        &self,
+        episodes: usize,
+        eval_seed: u64,
+        hardness: f64,
+        overrides: &[(usize, usize, usize, u32)],
+        observer: &mut dyn FnMut(StepView<'_, '_>),
+    ) -> (ShardStats, Shard) {
         let mut shard = Shard::new((0..episodes).map(|_| make_env(&self.cfg.task)).collect());
+        shard.overrides = overrides.to_vec();
         for e in &mut shard.envs {
             e.set_curriculum(hardness);
         }
         let mut plan = self.plan(0, true);
         plan.update = eval_seed;
         plan.total_episodes = episodes;
-        shard.run(&self.model, &plan, observer)
+        let stats = shard.run(&self.model, &plan, observer);
+        (stats, shard)
     }
 }

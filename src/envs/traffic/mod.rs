@@ -778,4 +778,31 @@ impl Env for TrafficJunction {
     fn curriculum_value(&self) -> Option<f64> {
         Some(self.p_arrive)
     }
+
+    fn render(&self) -> TextGrid {
+        TrafficJunction::render(self)
+    }
+
+    fn describe(&self, slot: usize) -> String {
+        self.car(slot)
+            .map(|c| format!("route {}", c.route + 1))
+            .unwrap_or_default()
+    }
+
+    fn grid_origin(&self, cell: (i32, i32)) -> Option<(usize, usize, usize)> {
+        let l = &self.stat.layout;
+        if cell.0 < 1 || cell.1 < 1 || cell.0 > l.height || cell.1 > l.width {
+            return None;
+        }
+        let (r, c) = TrafficJunction::grid_origin(self, cell);
+        Some((r, c, CELL_CHARS))
+    }
+
+    fn vision(&self) -> Option<i32> {
+        Some(self.stat.config.vision as i32)
+    }
+
+    fn action_names(&self) -> Vec<String> {
+        vec!["gas".into(), "brake".into()]
+    }
 }

@@ -1,0 +1,245 @@
+//! Recorded episodes: every step of played episodes, with what each agent saw, chose and said.
+//!
+//! # File format (version 1)
+//! A JSON document `{"format_version": 1, "task": .., "model": .., "run": .., "episodes": [...]}`.
+//! Each episode holds `eval_seed`, `index`, `success`, `total_reward` and `frames`: one frame per
+//! step *before* the agents act, plus a final frame after the last step. A frame holds the grid
+//! as text rows (`grid`) with a parallel string of style codes (`styles`, one character per grid
+//! character: ` ` empty, `r` road, `s` source, `b` block, `c` car, `k` braking car, `x`
+//! collision, `h` highlight; cars carry their slot in `colors`), each slot's reward of the step,
+//! and one record per agent column: slot, alive, grid position, description (route), the
+//! action probabilities of every head, the action taken, the baseline b(s), the final hidden
+//! state h and the outgoing communication vector of every hop that sends one (C h + b_C for the
+//! linear cell, raw h for LSTM and the deep cell), with its norm.
+
+use crate::envs::render::{CellStyle, GridCell, TextGrid};
+use crate::model::controller::column;
+use crate::train::Trainer;
+use crate::train::rollout::StepView;
+use serde::{Deserialize, Serialize};
+
+pub const FORMAT_VERSION: u32 = 1;
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct AgentFrame {
+    pub slot: usize,
+    pub alive: bool,
+    pub pos: Option<(i32, i32)>,
+    pub label: String,
+    /// Probabilities per head.
+    pub probs: Vec<Vec<f32>>,
+    /// Action per head.
+    pub action: Vec<u32>,
+    pub baseline: f32,
+    pub hidden: Vec<f32>,
+    /// Outgoing communication vector per sending hop.
+    pub messages: Vec<Vec<f32>>,
+    /// Norm of the last hop's outgoing vector (0 when none is sent).
+    pub comm_norm: f32,
+    /// Slots this agent hears at this step.
+    pub hears: Vec<usize>,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Frame {
+    pub t: usize,
+    pub grid: Vec<String>,
+    pub styles: Vec<String>,
+    pub colors: Vec<Vec<u8>>,
+    pub rewards: Vec<f32>,
+    pub agents: Vec<AgentFrame>,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct EpisodeRecord {
+    pub eval_seed: u64,
+    pub index: usize,
+    pub success: bool,
+    pub total_reward: f32,
+    pub frames: Vec<Frame>,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct EpisodeFile {
+    pub format_version: u32,
+    pub task: serde_json::Value,
+    pub model: serde_json::Value,
+    pub run: Option<String>,
+    pub episodes: Vec<EpisodeRecord>,
+}
+
+fn style_code(s: CellStyle) -> (char, u8) {
+    match s {
+        CellStyle::Empty => (' ', 0),
+        CellStyle::Road => ('r', 0),
+        CellStyle::Source => ('s', 0),
+        CellStyle::Block => ('b', 0),
+        CellStyle::Car { color_index } => ('c', color_index),
+        CellStyle::Braking { color_index } => ('k', color_index),
+        CellStyle::Collision => ('x', 0),
+        CellStyle::Highlight => ('h', 0),
+    }
+}
+
+fn style_from(code: char, color: u8) -> CellStyle {
+    match code {
+        'r' => CellStyle::Road,
+        's' => CellStyle::Source,
+        'b' => CellStyle::Block,
+        'c' => CellStyle::Car { color_index: color },
+        'k' => CellStyle::Braking { color_index: color },
+        'x' => CellStyle::Collision,
+        'h' => CellStyle::Highlight,
+        _ => CellStyle::Empty,
+    }
+}
+
+impl Frame {
+    fn with_grid(t: usize, g: &TextGrid) -> Frame {
+        let mut grid = Vec::with_capacity(g.height);
+        let mut styles = Vec::with_capacity(g.height);
+        let mut colors = Vec::with_capacity(g.height);
+        for r in 0..g.height {
+            let row = &g.cells[r * g.width..(r + 1) * g.width];
+            grid.push(row.iter().map(|c| c.ch).collect());
+            styles.push(row.iter().map(|c| style_code(c.style).0).collect());
+            colors.push(row.iter().map(|c| style_code(c.style).1).collect());
+        }
+        Frame {
+            t,
+            grid,
+            styles,
+            colors,
+            rewards: Vec::new(),
+            agents: Vec::new(),
+        }
+    }
+
+    /// The grid back as styled characters.
+    pub fn text_grid(&self) -> TextGrid {
+        let height = self.grid.len();
+        let width = self.grid.first().map_or(0, |r| r.chars().count());
+        let mut g = TextGrid::new(width, height);
+        for (r, (row, st)) in self.grid.iter().zip(&self.styles).enumerate() {
+            for (c, (ch, code)) in row.chars().zip(st.chars()).enumerate() {
+                let color = self
+                    .colors
+                    .get(r)
+                    .and_then(|v| v.get(c))
+                    .copied()
+                    .unwrap_or(0);
+                g.set(
+                    r,
+                    c,
+                    GridCell {
+                        ch,
+                        style: style_from(code, color),
+                    },
+                );
+            }
+        }
+        g
+    }
+}
+
+/// Play `episodes` episodes of the trainer's current policy from evaluation seed stream
+/// `eval_seed` (at curriculum hardness `hardness`) and record every step.
+/// `overrides` forces head-0 actions `(step, episode, slot, action)` ("take the wheel").
+pub fn record_episodes(
+    tr: &Trainer,
+    episodes: usize,
+    eval_seed: u64,
+    hardness: f64,
+    overrides: &[(usize, usize, usize, u32)],
+) -> Vec<EpisodeRecord> {
+    let mut recs: Vec<EpisodeRecord> = (0..episodes)
+        .map(|i| EpisodeRecord {
+            eval_seed,
+            index: i,
+            success: false,
+            total_reward: 0.0,
+            frames: Vec::new(),
+        })
+        .collect();
+    let (_, shard) = tr.play_with(
+        episodes,
+        eval_seed,
+        hardness,
+        overrides,
+        &mut |v: StepView<'_, '_>| {
+            for (e, rec) in recs.iter_mut().enumerate() {
+                let env = &v.envs[e];
+                let mut f = Frame::with_grid(v.t, &env.render());
+                let n_heads = v.out.log_probs.len();
+                let gr = v.heard;
+                for c in 0..v.col_ep.len() {
+                    if v.col_ep[c] as usize != e {
+                        continue;
+                    }
+                    let slot = v.col_slot[c] as usize;
+                    let probs: Vec<Vec<f32>> = v
+                        .out
+                        .log_probs
+                        .iter()
+                        .map(|&lp| {
+                            column(v.graph.value(lp), c)
+                                .iter()
+                                .map(|x| x.exp())
+                                .collect()
+                        })
+                        .collect();
+                    let messages: Vec<Vec<f32>> = v
+                        .out
+                        .messages
+                        .iter()
+                        .map(|&m| column(v.graph.value(m), c).to_vec())
+                        .collect();
+                    let comm_norm = if v.alive[c] {
+                        messages
+                            .last()
+                            .map_or(0.0, |m| m.iter().map(|x| x * x).sum::<f32>().sqrt())
+                    } else {
+                        0.0
+                    };
+                    let hears = (gr.offsets[c] as usize..gr.offsets[c + 1] as usize)
+                        .map(|k| v.col_slot[gr.senders[k] as usize] as usize)
+                        .collect();
+                    f.agents.push(AgentFrame {
+                        slot,
+                        alive: v.alive[c],
+                        pos: if v.alive[c] { env.position(slot) } else { None },
+                        label: if v.alive[c] {
+                            env.describe(slot)
+                        } else {
+                            String::new()
+                        },
+                        probs,
+                        action: (0..n_heads).map(|h| v.actions[c * n_heads + h]).collect(),
+                        baseline: v.graph.value(v.out.baseline)[(0, c)],
+                        hidden: column(v.graph.value(v.out.hidden), c).to_vec(),
+                        messages,
+                        comm_norm,
+                        hears,
+                    });
+                }
+                rec.frames.push(f);
+            }
+        },
+    );
+    for (e, rec) in recs.iter_mut().enumerate() {
+        for (t, f) in rec.frames.iter_mut().enumerate() {
+            f.rewards = shard.step_rewards(e, t).to_vec();
+        }
+        let env = &shard.envs[e];
+        let t = rec.frames.len();
+        rec.frames.push(Frame::with_grid(t, &env.render()));
+        rec.success = env.success();
+        rec.total_reward = rec
+            .frames
+            .iter()
+            .map(|f| f.rewards.iter().sum::<f32>())
+            .sum::<f32>()
+            + shard.terminal(e).iter().sum::<f32>();
+    }
+    recs
+}
