@@ -24,5 +24,6 @@ fn main() -> anyhow::Result<()> {
         Some(Command::Runs) => cli::commands::runs(&cli.dir),
         Some(Command::Presets) => cli::commands::list_presets(),
         Some(Command::Bench(a)) => cli::bench::run(a),
+        Some(Command::Play(a)) => cli::commands::play(&cli.dir, a),
     }
 }

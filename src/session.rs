@@ -41,7 +41,7 @@ struct CheckpointMeta {
 pub enum TrainOutcome {
     /// All configured epochs are done.
     Finished,
-    /// Stopped on request; the last completed epoch is checkpointed.
+    /// Stopped on request; a checkpoint of the exact point reached (mid-epoch) is saved.
     Stopped,
 }
 

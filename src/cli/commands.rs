@@ -1,6 +1,6 @@
 //! The headless commands: train, eval, runs, presets.
 
-use super::{EvalArgs, TrainArgs, threads};
+use super::{EvalArgs, PlayArgs, TrainArgs, threads};
 use anyhow::{Context, Result, bail};
 use commnet::runs::list_runs;
 use commnet::session::{Session, TrainOutcome};
@@ -10,7 +10,7 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Instant;
 
-/// Raise `stop` on Ctrl-C: training finishes the current update, keeps the last epoch's
+/// Raise `stop` on Ctrl-C: training finishes the current update, saves a checkpoint of that exact point
 /// checkpoint and all metrics, and exits cleanly. A second Ctrl-C exits at once.
 fn install_ctrlc() -> Arc<AtomicBool> {
     let stop = Arc::new(AtomicBool::new(false));
@@ -100,8 +100,9 @@ pub fn train(dir: &Path, a: &TrainArgs) -> Result<()> {
             session.run.path().display()
         ),
         TrainOutcome::Stopped => println!(
-            "stopped at epoch {} (the partial epoch is discarded); resume with: commnet train --resume {}",
-            session.trainer.epoch,
+            "stopped in epoch {} after update {} (checkpoint saved); resume with: commnet train --resume {}",
+            session.trainer.epoch + 1,
+            session.trainer.update,
             session.run.id()
         ),
     }
@@ -208,6 +209,56 @@ pub fn list_presets() -> Result<()> {
     for name in presets::names() {
         let c = presets::load(name)?;
         println!("{:<34} {}", name, c.paper_cell.unwrap_or_default());
+    }
+    Ok(())
+}
+
+pub fn play(dir: &Path, a: &PlayArgs) -> Result<()> {
+    use commnet::analysis::record::{EpisodeFile, FORMAT_VERSION, record_episodes};
+    if a.episodes == 0 {
+        bail!("--episodes must be at least 1");
+    }
+    let s =
+        Session::open(dir, &a.run, 1).with_context(|| format!("cannot open run `{}`", a.run))?;
+    let recs = record_episodes(&s.trainer, a.episodes, a.seed, 1.0, &[]);
+    match &a.out {
+        Some(path) => {
+            let file = EpisodeFile {
+                format_version: FORMAT_VERSION,
+                task: serde_json::to_value(&s.trainer.cfg.task)?,
+                model: serde_json::to_value(&s.trainer.cfg.model)?,
+                run: Some(s.run.id().to_string()),
+                episodes: recs,
+            };
+            let bytes = serde_json::to_vec(&file)?;
+            commnet::runs::atomic_write(path, &bytes)
+                .with_context(|| format!("cannot write {}", path.display()))?;
+            println!("wrote {} episode(s) to {}", a.episodes, path.display());
+        }
+        None => {
+            use std::fmt::Write as _;
+            let mut text = String::new();
+            for r in &recs {
+                for f in &r.frames {
+                    let _ = writeln!(text, "step {}", f.t);
+                    for row in &f.grid {
+                        let _ = writeln!(text, "  {row}");
+                    }
+                }
+                let _ = writeln!(
+                    text,
+                    "episode {}: {}, total reward {:.3}",
+                    r.index,
+                    if r.success { "success" } else { "failure" },
+                    r.total_reward
+                );
+            }
+            use std::io::Write as _;
+            match std::io::stdout().lock().write_all(text.as_bytes()) {
+                Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => {}
+                other => other?,
+            }
+        }
     }
     Ok(())
 }

@@ -33,6 +33,23 @@ pub enum Command {
     Presets,
     /// Measure forward+backward and training throughput.
     Bench(BenchArgs),
+    /// Play episodes with a saved run's policy: print them, or record them to a file.
+    Play(PlayArgs),
+}
+
+#[derive(clap::Args, Debug)]
+pub struct PlayArgs {
+    /// Run id under --dir, or a path to a run folder.
+    pub run: String,
+    #[arg(long, default_value_t = 1)]
+    pub episodes: usize,
+    /// Evaluation seed stream.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Write the recorded episodes (versioned JSON, see src/analysis/record.rs) here instead of
+    /// printing them.
+    #[arg(long)]
+    pub out: Option<PathBuf>,
 }
 
 #[derive(clap::Args, Debug)]

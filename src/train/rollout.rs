@@ -36,7 +36,7 @@ pub struct UpdatePlan {
 }
 
 /// Per-shard totals for one update.
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct ShardStats {
     pub episodes: usize,
     pub successes: usize,

@@ -126,6 +126,14 @@ fn make_optimizer(cfg: &OptimizerConfig, model: &Controller) -> Box<dyn Optimize
     }
 }
 
+/// How far the current epoch has got.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct EpochProgress {
+    pub updates: usize,
+    pub stats: ShardStats,
+    pub elapsed_s: f64,
+}
+
 /// Everything a checkpoint must hold to continue a run exactly.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct TrainerState {
@@ -134,6 +142,9 @@ pub struct TrainerState {
     pub ma_baseline: f32,
     pub optimizer_steps: u64,
     pub wall_s: f64,
+    /// The epoch in progress (a checkpoint taken mid-epoch).
+    #[serde(default)]
+    pub progress: EpochProgress,
 }
 
 /// A training run in memory.
@@ -152,6 +163,8 @@ pub struct Trainer {
     ma_baseline: f32,
     /// Training wall time accumulated over sessions.
     pub wall_s: f64,
+    /// The epoch in progress.
+    pub progress: EpochProgress,
 }
 
 impl Trainer {
@@ -203,6 +216,7 @@ impl Trainer {
             update: 0,
             ma_baseline: 0.0,
             wall_s: 0.0,
+            progress: EpochProgress::default(),
         };
         tr.apply_curriculum(1);
         Ok(tr)
@@ -307,9 +321,10 @@ impl Trainer {
         Ok(total)
     }
 
-    /// Run one epoch of `updates_per_epoch` updates. Returns `Ok(None)` if `stop` was raised
-    /// before the epoch completed: the partial epoch is discarded by the caller's resume logic
-    /// (the model has moved, so callers must not checkpoint it as a completed epoch).
+    /// Run (or continue) one epoch of `updates_per_epoch` updates. Returns `Ok(None)` if `stop`
+    /// was raised first: the epoch's progress so far (updates done, their statistics, time) is
+    /// kept in [`Trainer::state`], so a checkpoint taken now and resumed later finishes the
+    /// epoch exactly as an uninterrupted run would.
     pub fn run_epoch(
         &mut self,
         stop: &AtomicBool,
@@ -318,18 +333,24 @@ impl Trainer {
         let epoch = self.epoch + 1;
         self.apply_curriculum(epoch);
         let start = Instant::now();
-        let mut total = ShardStats::default();
         let n = self.cfg.train.updates_per_epoch;
-        for i in 0..n {
+        while self.progress.updates < n {
             if stop.load(Ordering::Relaxed) {
+                let dt = start.elapsed().as_secs_f64();
+                self.progress.elapsed_s += dt;
+                self.wall_s += dt;
                 return Ok(None);
             }
             let s = self.update_once()?;
-            on_update(i as u64 + 1, &s);
-            total.merge(&s);
+            self.progress.updates += 1;
+            self.progress.stats.merge(&s);
+            on_update(self.progress.updates as u64, &s);
         }
-        let dt = start.elapsed().as_secs_f64();
-        self.wall_s += dt;
+        let total = std::mem::take(&mut self.progress.stats);
+        let dt_now = start.elapsed().as_secs_f64();
+        self.wall_s += dt_now;
+        let dt = dt_now + self.progress.elapsed_s;
+        self.progress = EpochProgress::default();
         self.epoch = epoch;
         let eps = total.episodes.max(1) as f64;
         let cv = self
@@ -427,6 +448,7 @@ impl Trainer {
             ma_baseline: self.ma_baseline,
             optimizer_steps: self.opt.steps(),
             wall_s: self.wall_s,
+            progress: self.progress.clone(),
         }
     }
 
@@ -472,6 +494,7 @@ impl Trainer {
         self.update = st.update;
         self.ma_baseline = st.ma_baseline;
         self.wall_s = st.wall_s;
+        self.progress = st.progress.clone();
         self.apply_curriculum(self.epoch + 1);
         Ok(())
     }
