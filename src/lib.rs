@@ -10,3 +10,4 @@ pub mod nn;
 pub mod runs;
 pub mod session;
 pub mod train;
+pub mod tui;

@@ -8,17 +8,8 @@ use cli::{Cli, Command};
 fn main() -> anyhow::Result<()> {
     let cli = Cli::parse();
     match &cli.command {
-        None => cli::commands::train(
-            &cli.dir,
-            &cli::TrainArgs {
-                preset: None,
-                sets: vec![],
-                seed: None,
-                threads: None,
-                resume: None,
-                quiet: false,
-            },
-        ),
+        None => cli::commands::tui(&cli.dir, &cli::TuiArgs::default()),
+        Some(Command::Tui(a)) => cli::commands::tui(&cli.dir, a),
         Some(Command::Train(a)) => cli::commands::train(&cli.dir, a),
         Some(Command::Eval(a)) => cli::commands::eval(&cli.dir, a),
         Some(Command::Runs) => cli::commands::runs(&cli.dir),

@@ -151,7 +151,7 @@ impl Session {
         &mut self,
         stop: &AtomicBool,
         mut on_epoch: impl FnMut(&EpochMetrics, &Trainer),
-        mut on_update: impl FnMut(u64, &crate::train::rollout::ShardStats),
+        mut on_update: impl FnMut(&Trainer, u64, &crate::train::rollout::ShardStats),
     ) -> Result<TrainOutcome, SessionError> {
         let total = self.trainer.cfg.train.epochs;
         while self.trainer.epoch < total {
@@ -159,12 +159,12 @@ impl Session {
             let m = match res {
                 Ok(Some(m)) => m,
                 Ok(None) => {
+                    // Keep the partial epoch: the checkpoint holds its progress, so a resume
+                    // finishes it exactly as an uninterrupted run would.
+                    self.save_checkpoint()?;
                     self.set_status(
                         RunState::Stopped,
-                        Some(
-                            "stopped by the user; resume continues from the last completed epoch"
-                                .into(),
-                        ),
+                        Some("stopped; resume continues exactly from here".into()),
                     )?;
                     return Ok(TrainOutcome::Stopped);
                 }

@@ -86,7 +86,7 @@ fn resume_continues_exactly_where_it_stopped() {
     let mut whole = Session::create(dir.path(), tiny("reinforce", 11), 2).unwrap();
     let never = AtomicBool::new(false);
     assert_eq!(
-        whole.train(&never, |_, _| {}, |_, _| {}).unwrap(),
+        whole.train(&never, |_, _| {}, |_, _, _| {}).unwrap(),
         TrainOutcome::Finished
     );
 
@@ -99,7 +99,7 @@ fn resume_continues_exactly_where_it_stopped() {
         .train(
             &stop,
             |_, _| {},
-            |_, _| {
+            |_, _, _| {
                 if part_epoch_hint() {
                     stop.store(true, Ordering::SeqCst)
                 }
@@ -109,12 +109,23 @@ fn resume_continues_exactly_where_it_stopped() {
     assert_eq!(out, TrainOutcome::Stopped);
     let id = part.run.id().to_string();
     let stopped_at = part.trainer.epoch;
+    // The checkpoint holds the exact point reached, mid-epoch progress included.
+    let (meta, _) = part.run.load_checkpoint().unwrap();
+    assert_eq!(
+        meta["trainer"]["update"].as_u64(),
+        Some(part.trainer.update)
+    );
+    assert_eq!(
+        meta["trainer"]["progress"]["updates"].as_u64(),
+        Some(2),
+        "updates 7 and 8 of epoch 3"
+    );
     assert!(stopped_at < 4);
     drop(part);
     let mut resumed = Session::resume(dir.path(), &id, 2).unwrap();
     assert_eq!(resumed.trainer.epoch, stopped_at);
     assert_eq!(
-        resumed.train(&never, |_, _| {}, |_, _| {}).unwrap(),
+        resumed.train(&never, |_, _| {}, |_, _, _| {}).unwrap(),
         TrainOutcome::Finished
     );
     assert_eq!(metrics(&resumed.run), metrics(&whole.run));
@@ -134,13 +145,13 @@ fn a_crash_between_metrics_and_checkpoint_is_replayed() {
     let dir = tempfile::tempdir().unwrap();
     let mut s = Session::create(dir.path(), tiny("supervised", 2), 1).unwrap();
     let never = AtomicBool::new(false);
-    s.train(&never, |_, _| {}, |_, _| {}).unwrap();
+    s.train(&never, |_, _| {}, |_, _, _| {}).unwrap();
     let reference = metrics(&s.run);
     let mut cfg = tiny("supervised", 2);
     cfg.train.epochs = 2;
     cfg.name = "crashy".into();
     let mut c = Session::create(dir.path(), cfg, 1).unwrap();
-    c.train(&never, |_, _| {}, |_, _| {}).unwrap();
+    c.train(&never, |_, _| {}, |_, _, _| {}).unwrap();
     // Append a bogus "epoch 3" line as if the process died before the checkpoint.
     c.run
         .append_metric(&serde_json::json!({"epoch": 3, "bogus": true}))
@@ -155,7 +166,7 @@ fn a_crash_between_metrics_and_checkpoint_is_replayed() {
         "the orphan line is dropped"
     );
     r.trainer.cfg.train.epochs = 4;
-    r.train(&never, |_, _| {}, |_, _| {}).unwrap();
+    r.train(&never, |_, _| {}, |_, _, _| {}).unwrap();
     assert_eq!(metrics(&r.run), reference);
 }
 
@@ -164,7 +175,7 @@ fn broken_files_give_errors_that_name_them_and_nothing_is_overwritten() {
     let dir = tempfile::tempdir().unwrap();
     let mut s = Session::create(dir.path(), tiny("supervised", 4), 1).unwrap();
     let never = AtomicBool::new(false);
-    s.train(&never, |_, _| {}, |_, _| {}).unwrap();
+    s.train(&never, |_, _| {}, |_, _, _| {}).unwrap();
     let id = s.run.id().to_string();
     let ckpt = s.run.path().join("checkpoint.bin");
     let cfg_path = s.run.path().join("config.json");

@@ -1,6 +1,6 @@
 //! The headless commands: train, eval, runs, presets.
 
-use super::{EvalArgs, PlayArgs, TrainArgs, threads};
+use super::{EvalArgs, PlayArgs, TrainArgs, TuiArgs, threads};
 use anyhow::{Context, Result, bail};
 use commnet::runs::list_runs;
 use commnet::session::{Session, TrainOutcome};
@@ -10,8 +10,8 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Instant;
 
-/// Raise `stop` on Ctrl-C: training finishes the current update, saves a checkpoint of that exact point
-/// checkpoint and all metrics, and exits cleanly. A second Ctrl-C exits at once.
+/// Raise `stop` on Ctrl-C: training finishes the current update, saves a checkpoint of that
+/// exact point (all metrics are already on disk) and exits cleanly. A second Ctrl-C exits at once.
 fn install_ctrlc() -> Arc<AtomicBool> {
     let stop = Arc::new(AtomicBool::new(false));
     let s = stop.clone();
@@ -85,7 +85,7 @@ pub fn train(dir: &Path, a: &TrainArgs) -> Result<()> {
                 m.wall_s
             );
         },
-        |i, _| {
+        |_, i, _| {
             if !quiet && last_print.elapsed().as_secs_f64() > 2.0 {
                 eprint!("\r  update {i}/{upe}  ");
                 last_print = Instant::now();
@@ -260,5 +260,29 @@ pub fn play(dir: &Path, a: &PlayArgs) -> Result<()> {
             }
         }
     }
+    Ok(())
+}
+
+pub fn tui(dir: &Path, a: &TuiArgs) -> Result<()> {
+    use std::io::IsTerminal;
+    if !std::io::stdout().is_terminal() || !std::io::stdin().is_terminal() {
+        bail!(
+            "the workbench needs an interactive terminal; for a headless run use `commnet train --preset NAME` (see `commnet --help`)"
+        );
+    }
+    let name = a.preset.as_deref().unwrap_or(presets::DEFAULT_PRESET);
+    let mut cfg = presets::load(name)?;
+    if let Some(seed) = a.seed {
+        cfg.seed = seed;
+    }
+    let cfg = cfg.with_overrides(&a.sets)?;
+    if let Some(run) = &a.run {
+        // Fail early, before the terminal switches screens, if the run cannot be found.
+        commnet::runs::RunDir::resolve(dir, run)
+            .with_context(|| format!("cannot open run `{run}`"))?;
+    }
+    let app =
+        commnet::tui::app::App::new(dir.to_path_buf(), threads(a.threads), cfg, a.run.clone());
+    commnet::tui::run(app).context("terminal error")?;
     Ok(())
 }

@@ -23,6 +23,8 @@ pub struct Cli {
 
 #[derive(Subcommand, Debug)]
 pub enum Command {
+    /// Open the workbench (the default): train and watch, step through episodes, browse runs.
+    Tui(TuiArgs),
     /// Train a preset (or resume a saved run), saving config, metrics and checkpoints.
     Train(TrainArgs),
     /// Evaluate a saved run's checkpoint on fresh episodes.
@@ -72,6 +74,21 @@ pub struct TrainArgs {
     /// Print one line per epoch only (no per-update progress).
     #[arg(long)]
     pub quiet: bool,
+}
+
+#[derive(clap::Args, Debug, Default)]
+pub struct TuiArgs {
+    /// A saved run to open (id under --dir, or a path); otherwise a new run of --preset.
+    pub run: Option<String>,
+    /// Experiment for a new run (default: traffic junction medium, CommNet-MLP).
+    #[arg(long)]
+    pub preset: Option<String>,
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub sets: Vec<String>,
+    #[arg(long)]
+    pub seed: Option<u64>,
+    #[arg(long)]
+    pub threads: Option<usize>,
 }
 
 #[derive(clap::Args, Debug)]

@@ -28,7 +28,7 @@ pub const PRESETS: &[(&str, &str)] = &[
 ];
 
 /// The default experiment of `commnet` with no arguments.
-pub const DEFAULT_PRESET: &str = "levers-commnet-reinforce";
+pub const DEFAULT_PRESET: &str = "traffic-medium-commnet-mlp";
 
 pub fn names() -> Vec<&'static str> {
     PRESETS.iter().map(|(n, _)| *n).collect()

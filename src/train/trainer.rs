@@ -328,7 +328,7 @@ impl Trainer {
     pub fn run_epoch(
         &mut self,
         stop: &AtomicBool,
-        mut on_update: impl FnMut(u64, &ShardStats),
+        mut on_update: impl FnMut(&Trainer, u64, &ShardStats),
     ) -> Result<Option<EpochMetrics>, TrainError> {
         let epoch = self.epoch + 1;
         self.apply_curriculum(epoch);
@@ -344,7 +344,7 @@ impl Trainer {
             let s = self.update_once()?;
             self.progress.updates += 1;
             self.progress.stats.merge(&s);
-            on_update(self.progress.updates as u64, &s);
+            on_update(&*self, self.progress.updates as u64, &s);
         }
         let total = std::mem::take(&mut self.progress.stats);
         let dt_now = start.elapsed().as_secs_f64();

@@ -1,0 +1,131 @@
+//! The episode player: a policy, a seed, recorded frames, a cursor, and forced actions.
+//!
+//! Stepping back and forth moves a cursor over recorded frames. Taking the wheel adds a forced
+//! action for the selected agent at the current step and re-records the episode with the same
+//! seed: every step before it is identical (the environment and the sampler draw from their own
+//! seeded streams), and the episode diverges from there.
+
+use crate::analysis::record::{EpisodeRecord, record_episodes};
+use crate::train::Trainer;
+
+pub struct Player {
+    pub trainer: Trainer,
+    /// Where the policy came from (run id and epoch, or "untrained").
+    pub source: String,
+    pub seed: u64,
+    pub hardness: f64,
+    pub overrides: Vec<(usize, usize, usize, u32)>,
+    pub record: EpisodeRecord,
+    pub frame: usize,
+    pub playing: bool,
+    /// Index into the current frame's agents.
+    pub selected: usize,
+}
+
+impl Player {
+    pub fn new(trainer: Trainer, source: String, seed: u64) -> Player {
+        let hardness = 1.0;
+        let record = Self::play(&trainer, seed, hardness, &[]);
+        Player {
+            trainer,
+            source,
+            seed,
+            hardness,
+            overrides: Vec::new(),
+            record,
+            frame: 0,
+            playing: false,
+            selected: 0,
+        }
+    }
+
+    fn play(
+        tr: &Trainer,
+        seed: u64,
+        hardness: f64,
+        overrides: &[(usize, usize, usize, u32)],
+    ) -> EpisodeRecord {
+        record_episodes(tr, 1, seed, hardness, overrides)
+            .into_iter()
+            .next()
+            .expect("one episode recorded")
+    }
+
+    pub fn n_frames(&self) -> usize {
+        self.record.frames.len()
+    }
+
+    pub fn step(&mut self, delta: isize) {
+        let last = self.n_frames().saturating_sub(1) as isize;
+        self.frame = (self.frame as isize + delta).clamp(0, last) as usize;
+        self.clamp_selection();
+    }
+
+    pub fn jump_start(&mut self) {
+        self.frame = 0;
+        self.clamp_selection();
+    }
+
+    pub fn jump_end(&mut self) {
+        self.frame = self.n_frames().saturating_sub(1);
+        self.clamp_selection();
+    }
+
+    fn clamp_selection(&mut self) {
+        let n = self
+            .record
+            .frames
+            .get(self.frame)
+            .map_or(0, |f| f.agents.len());
+        if n == 0 {
+            self.selected = 0;
+        } else if self.selected >= n {
+            self.selected = n - 1;
+        }
+    }
+
+    pub fn select(&mut self, delta: isize) {
+        let n = self
+            .record
+            .frames
+            .get(self.frame)
+            .map_or(0, |f| f.agents.len()) as isize;
+        if n > 0 {
+            self.selected = ((self.selected as isize + delta).rem_euclid(n)) as usize;
+        }
+    }
+
+    /// Another seed: a fresh episode, overrides cleared.
+    pub fn reseed(&mut self, seed: u64) {
+        self.seed = seed;
+        self.overrides.clear();
+        self.record = Self::play(&self.trainer, seed, self.hardness, &[]);
+        self.frame = 0;
+        self.clamp_selection();
+    }
+
+    /// Force the selected agent's action at the current step and re-simulate.
+    /// Returns `false` when there is nothing to steer (final frame, dead or no agent).
+    pub fn take_wheel(&mut self, action: u32) -> bool {
+        let Some(f) = self.record.frames.get(self.frame) else {
+            return false;
+        };
+        let Some(a) = f.agents.get(self.selected) else {
+            return false;
+        };
+        if !a.alive || self.frame + 1 >= self.n_frames() {
+            return false;
+        }
+        let n_actions = a.probs.first().map_or(0, |p| p.len()) as u32;
+        if action >= n_actions {
+            return false;
+        }
+        let (t, slot) = (f.t, a.slot);
+        self.overrides
+            .retain(|&(ot, _, os, _)| !(ot == t && os == slot));
+        self.overrides.push((t, 0, slot, action));
+        self.record = Self::play(&self.trainer, self.seed, self.hardness, &self.overrides);
+        self.clamp_selection();
+        true
+    }
+}

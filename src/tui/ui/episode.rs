@@ -1,0 +1,190 @@
+//! The episode view: step through an episode by hand, inspect every agent, take the wheel.
+
+use super::grid;
+use crate::tui::app::App;
+use crate::tui::theme;
+use ratatui::Frame;
+use ratatui::layout::{Constraint, Layout, Rect};
+use ratatui::text::Line;
+use ratatui::widgets::{Block, Borders, Cell, Paragraph, Row, Table};
+
+pub fn render(app: &App, f: &mut Frame, area: Rect) {
+    let Some(p) = &app.player else {
+        f.render_widget(
+            Paragraph::new(
+                "No policy loaded. Open a saved run from the Runs view (press 3, then Enter).",
+            )
+            .block(Block::default().borders(Borders::ALL)),
+            area,
+        );
+        return;
+    };
+    let rec = &p.record;
+    let Some(fr) = rec.frames.get(p.frame) else {
+        return;
+    };
+    let tg = fr.text_grid();
+    let gw = (tg.width as u16 + 2).clamp(30, 60);
+    let [left, right] =
+        Layout::horizontal([Constraint::Length(gw), Constraint::Min(40)]).areas(area);
+    // Selected agent: outline its vision window and the agents it hears.
+    let env = crate::train::trainer::make_env(&p.trainer.cfg.task);
+    let sel = fr.agents.get(p.selected);
+    let mut outline = Vec::new();
+    let mut heard = Vec::new();
+    if let Some(a) = sel
+        && let Some(pos) = a.pos
+    {
+        let v = env.vision().unwrap_or(0);
+        outline = grid::window(|c| env.grid_origin(c), pos, v);
+        for other in &fr.agents {
+            if a.hears.contains(&other.slot)
+                && let Some(op) = other.pos
+            {
+                heard.extend(grid::window(|c| env.grid_origin(c), op, 0));
+            }
+        }
+        if let Some(r) = p.trainer.model.spec.cfg.comm_range {
+            heard.extend(grid::window(|c| env.grid_origin(c), pos, r as i32));
+        }
+    }
+    let flash = app.tick % 4 < 2 && grid::has_collision(fr);
+    let mut lines = grid::lines(&tg, flash, &outline, &heard);
+    lines.push(Line::raw(""));
+    let last = rec.frames.len() - 1;
+    lines.push(Line::raw(format!(
+        "step {}/{last}  seed {}  {}",
+        fr.t,
+        p.seed,
+        if p.playing { "playing" } else { "paused" }
+    )));
+    let forced: Vec<String> = p
+        .overrides
+        .iter()
+        .map(|(t, _, s, a)| format!("t{t}:slot{s}={a}"))
+        .collect();
+    if !forced.is_empty() {
+        lines.push(Line::styled(
+            format!("forced: {}", forced.join(" ")),
+            theme::WARN,
+        ));
+    }
+    if p.frame == last {
+        lines.push(Line::styled(
+            format!(
+                "end: {}  reward {:.3}",
+                if rec.success { "success" } else { "failure" },
+                rec.total_reward
+            ),
+            if rec.success { theme::OK } else { theme::BAD },
+        ));
+    }
+    f.render_widget(
+        Paragraph::new(lines).block(
+            Block::default()
+                .borders(Borders::ALL)
+                .title(format!(" {} ", p.source)),
+        ),
+        left,
+    );
+    // Agent table.
+    let names = env.action_names();
+    let header = Row::new(vec![
+        "slot",
+        "who",
+        "pos",
+        "P(action)",
+        "act",
+        "b(s)",
+        "|c|",
+        "hears",
+    ])
+    .style(theme::TITLE);
+    let rows: Vec<Row> = fr
+        .agents
+        .iter()
+        .enumerate()
+        .map(|(i, a)| {
+            let probs = a
+                .probs
+                .first()
+                .map(|p| {
+                    p.iter()
+                        .map(|x| format!("{x:.2}"))
+                        .collect::<Vec<_>>()
+                        .join(" ")
+                })
+                .unwrap_or_default();
+            let act = a
+                .action
+                .first()
+                .map(|&x| {
+                    names
+                        .get(x as usize)
+                        .cloned()
+                        .unwrap_or_else(|| x.to_string())
+                })
+                .unwrap_or_default();
+            let pos = a
+                .pos
+                .map(|(y, x)| format!("{y},{x}"))
+                .unwrap_or_else(|| "-".into());
+            let row = Row::new(vec![
+                Cell::from(a.slot.to_string()),
+                Cell::from(if a.alive {
+                    a.label.clone()
+                } else {
+                    "(absent)".into()
+                }),
+                Cell::from(pos),
+                Cell::from(probs),
+                Cell::from(act),
+                Cell::from(format!("{:.3}", a.baseline)),
+                Cell::from(format!("{:.2}", a.comm_norm)),
+                Cell::from(a.hears.len().to_string()),
+            ]);
+            if i == p.selected {
+                row.style(theme::SELECTED)
+            } else if !a.alive {
+                row.style(theme::DIM)
+            } else {
+                row
+            }
+        })
+        .collect();
+    let widths = [
+        Constraint::Length(4),
+        Constraint::Length(10),
+        Constraint::Length(6),
+        Constraint::Length(16),
+        Constraint::Length(6),
+        Constraint::Length(7),
+        Constraint::Length(6),
+        Constraint::Length(5),
+    ];
+    let [table_area, info] =
+        Layout::vertical([Constraint::Min(5), Constraint::Length(4)]).areas(right);
+    f.render_widget(
+        Table::new(rows, widths).header(header).block(
+            Block::default()
+                .borders(Borders::ALL)
+                .title(format!(" agents at step {} ", fr.t)),
+        ),
+        table_area,
+    );
+    let reward: f32 = fr.rewards.iter().sum();
+    let info_lines = vec![
+        Line::raw(format!(
+            "step reward {reward:.3}   episode reward {:.3}",
+            rec.total_reward
+        )),
+        Line::styled(
+            "take the wheel: select an agent, press g/b (or an action number) to force its action here",
+            theme::DIM,
+        ),
+    ];
+    f.render_widget(
+        Paragraph::new(info_lines).block(Block::default().borders(Borders::ALL)),
+        info,
+    );
+}

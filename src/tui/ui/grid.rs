@@ -1,0 +1,71 @@
+//! Drawing an environment's [`TextGrid`]: the one task-rendering path every view uses.
+
+use crate::analysis::record::Frame as EpFrame;
+use crate::envs::render::{CellStyle, TextGrid};
+use crate::tui::theme;
+use ratatui::style::{Color, Style};
+use ratatui::text::{Line, Span};
+
+/// A grid as styled lines. `flash` makes collisions blink; `outline` marks character cells
+/// (row, col) to highlight (a vision window), `range` a second set (communication range).
+pub fn lines(
+    g: &TextGrid,
+    flash: bool,
+    outline: &[(usize, usize)],
+    range: &[(usize, usize)],
+) -> Vec<Line<'static>> {
+    let mut out = Vec::with_capacity(g.height);
+    for r in 0..g.height {
+        let mut spans: Vec<Span<'static>> = Vec::new();
+        let mut cur = String::new();
+        let mut cur_style = Style::new();
+        for c in 0..g.width {
+            let cell = g.cells[r * g.width + c];
+            let mut st = theme::cell(cell.style, flash);
+            if range.contains(&(r, c)) {
+                st = st.bg(Color::Rgb(30, 30, 70));
+            }
+            if outline.contains(&(r, c)) {
+                st = st.bg(Color::Rgb(70, 60, 0));
+            }
+            if st != cur_style && !cur.is_empty() {
+                spans.push(Span::styled(std::mem::take(&mut cur), cur_style));
+            }
+            cur_style = st;
+            cur.push(cell.ch);
+        }
+        if !cur.is_empty() {
+            spans.push(Span::styled(cur, cur_style));
+        }
+        out.push(Line::from(spans));
+    }
+    out
+}
+
+/// Character cells covering the (2r+1)^2 window around a grid cell.
+pub fn window(
+    origin: impl Fn((i32, i32)) -> Option<(usize, usize, usize)>,
+    center: (i32, i32),
+    radius: i32,
+) -> Vec<(usize, usize)> {
+    let mut v = Vec::new();
+    for dy in -radius..=radius {
+        for dx in -radius..=radius {
+            if let Some((r, c, w)) = origin((center.0 + dy, center.1 + dx)) {
+                for k in 0..w {
+                    v.push((r, c + k));
+                }
+            }
+        }
+    }
+    v
+}
+
+/// Whether a frame shows a collision (for flashing).
+pub fn has_collision(f: &EpFrame) -> bool {
+    f.styles.iter().any(|s| s.contains('x'))
+        || f.text_grid()
+            .cells
+            .iter()
+            .any(|c| c.style == CellStyle::Collision)
+}

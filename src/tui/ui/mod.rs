@@ -1,0 +1,123 @@
+//! Rendering: a pure function of the [`App`] state, one module per view.
+
+mod episode;
+pub mod grid;
+mod help;
+mod runs;
+mod train;
+
+use super::app::{App, Tab};
+use super::theme;
+use ratatui::Frame;
+use ratatui::layout::{Constraint, Layout, Rect};
+use ratatui::text::{Line, Span};
+use ratatui::widgets::{Paragraph, Tabs, Wrap};
+
+/// Smallest terminal the workbench draws in.
+pub const MIN_WIDTH: u16 = 80;
+pub const MIN_HEIGHT: u16 = 24;
+
+pub fn render(app: &App, f: &mut Frame) {
+    let area = f.area();
+    if area.width < MIN_WIDTH || area.height < MIN_HEIGHT {
+        let msg = vec![
+            Line::styled("CommNet Workbench", theme::TITLE),
+            Line::raw(""),
+            Line::raw(format!(
+                "The terminal is {}x{}; the workbench needs at least {MIN_WIDTH}x{MIN_HEIGHT}.",
+                area.width, area.height
+            )),
+            Line::raw("Enlarge the window (training, if any, continues meanwhile). q quits."),
+        ];
+        f.render_widget(Paragraph::new(msg).wrap(Wrap { trim: true }), area);
+        return;
+    }
+    let [top, body, status, keys] = Layout::vertical([
+        Constraint::Length(1),
+        Constraint::Min(10),
+        Constraint::Length(1),
+        Constraint::Length(1),
+    ])
+    .areas(area);
+    let titles: Vec<Line> = Tab::ALL.iter().map(|t| Line::raw(t.title())).collect();
+    let sel = Tab::ALL.iter().position(|&t| t == app.tab).unwrap_or(0);
+    let [tabs_area, title_area] =
+        Layout::horizontal([Constraint::Length(34), Constraint::Min(10)]).areas(top);
+    f.render_widget(
+        Tabs::new(titles)
+            .select(sel)
+            .highlight_style(theme::TAB_ACTIVE)
+            .divider("|"),
+        tabs_area,
+    );
+    f.render_widget(
+        Paragraph::new(Line::styled("CommNet Workbench", theme::TITLE)).right_aligned(),
+        title_area,
+    );
+    match app.tab {
+        Tab::Train => train::render(app, f, body),
+        Tab::Episode => episode::render(app, f, body),
+        Tab::Runs => runs::render(app, f, body),
+    }
+    let msg = app.message.clone().unwrap_or_default();
+    f.render_widget(
+        Paragraph::new(Line::from(vec![
+            Span::styled(format!(" {:>4.0} fps ", app.fps), theme::DIM),
+            Span::raw(msg),
+        ])),
+        status,
+    );
+    f.render_widget(key_bar(app), keys);
+    if app.help {
+        help::render(f, area);
+    }
+}
+
+fn key_bar(app: &App) -> Paragraph<'static> {
+    let keys: &[(&str, &str)] = match app.tab {
+        Tab::Train => &[
+            ("t", "start/pause"),
+            ("s", "save"),
+            ("+/-", "speed"),
+            ("Tab", "view"),
+            ("?", "help"),
+            ("q", "quit"),
+        ],
+        Tab::Episode => &[
+            ("←/→", "step"),
+            ("Home/End", "ends"),
+            ("space", "play"),
+            ("↑/↓", "agent"),
+            ("g/b 0-9", "take wheel"),
+            ("n", "seed"),
+            ("?", "help"),
+        ],
+        Tab::Runs => &[
+            ("↑/↓", "select"),
+            ("Enter", "open"),
+            ("r", "resume"),
+            ("space", "mark"),
+            ("c", "compare"),
+            ("d", "delete"),
+            ("?", "help"),
+        ],
+    };
+    let mut spans = Vec::new();
+    for (k, l) in keys {
+        spans.push(Span::styled(format!(" {k} "), theme::KEY));
+        spans.push(Span::styled(format!(" {l}  "), theme::KEY_LABEL));
+    }
+    Paragraph::new(Line::from(spans))
+}
+
+/// A centred rectangle of at most `w x h` inside `r`.
+pub fn centered(r: Rect, w: u16, h: u16) -> Rect {
+    let w = w.min(r.width);
+    let h = h.min(r.height);
+    Rect {
+        x: r.x + (r.width - w) / 2,
+        y: r.y + (r.height - h) / 2,
+        width: w,
+        height: h,
+    }
+}

@@ -1,0 +1,198 @@
+//! The runs view: every saved run, broken ones included, and an overlay of marked runs' curves.
+
+use crate::tui::app::App;
+use crate::tui::theme;
+use ratatui::Frame;
+use ratatui::layout::{Constraint, Layout, Rect};
+use ratatui::style::Style;
+use ratatui::symbols::Marker;
+use ratatui::text::Line;
+use ratatui::widgets::{Axis, Block, Borders, Chart, Dataset, GraphType, Paragraph, Row, Table};
+
+pub fn render(app: &App, f: &mut Frame, area: Rect) {
+    let [list, lower] = if app.compare {
+        Layout::vertical([Constraint::Percentage(50), Constraint::Percentage(50)]).areas(area)
+    } else {
+        [area, Rect::default()]
+    };
+    let header = Row::new(vec![
+        "", "run", "task", "model", "module", "status", "epochs", "best", "date",
+    ])
+    .style(theme::TITLE);
+    let rows: Vec<Row> = app
+        .runs
+        .iter()
+        .enumerate()
+        .map(|(i, r)| {
+            let mark = if app.marked.contains(&r.listing.id) {
+                "*"
+            } else {
+                " "
+            };
+            let row = match &r.listing.summary {
+                Ok(s) => {
+                    let g = |p: &str| {
+                        s.config
+                            .pointer(p)
+                            .and_then(|v| v.as_str())
+                            .unwrap_or("?")
+                            .to_string()
+                    };
+                    let status = s
+                        .status
+                        .as_ref()
+                        .map(|x| format!("{:?}", x.state).to_lowercase())
+                        .unwrap_or_else(|| "-".into());
+                    let date = s
+                        .status
+                        .as_ref()
+                        .map_or(s.modified_unix, |x| x.updated_unix);
+                    Row::new(vec![
+                        mark.to_string(),
+                        r.listing.id.clone(),
+                        g("/task/name"),
+                        g("/model/kind"),
+                        g("/model/module"),
+                        status,
+                        s.epochs.to_string(),
+                        r.best
+                            .map(|b| format!("{b:.3}"))
+                            .unwrap_or_else(|| "-".into()),
+                        date_string(date),
+                    ])
+                }
+                Err(e) => Row::new(vec![
+                    mark.to_string(),
+                    r.listing.id.clone(),
+                    format!("BROKEN: {e}"),
+                ])
+                .style(theme::BAD),
+            };
+            if i == app.run_sel {
+                row.style(theme::SELECTED)
+            } else {
+                row
+            }
+        })
+        .collect();
+    let widths = [
+        Constraint::Length(1),
+        Constraint::Length(34),
+        Constraint::Length(8),
+        Constraint::Length(15),
+        Constraint::Length(6),
+        Constraint::Length(9),
+        Constraint::Length(6),
+        Constraint::Length(6),
+        Constraint::Min(16),
+    ];
+    let title = if app.confirm_delete {
+        format!(
+            " delete {}? y / n ",
+            app.runs
+                .get(app.run_sel)
+                .map_or("", |r| r.listing.id.as_str())
+        )
+    } else {
+        format!(" saved runs in {} ({}) ", app.dir.display(), app.runs.len())
+    };
+    if app.runs.is_empty() {
+        f.render_widget(
+            Paragraph::new("No saved runs yet. Train one in the Train view (1, then t).")
+                .block(Block::default().borders(Borders::ALL).title(title)),
+            list,
+        );
+    } else {
+        f.render_widget(
+            Table::new(rows, widths).header(header).block(
+                Block::default()
+                    .borders(Borders::ALL)
+                    .title(title)
+                    .border_style(if app.confirm_delete {
+                        theme::BAD
+                    } else {
+                        Style::new()
+                    }),
+            ),
+            list,
+        );
+    }
+    if app.compare {
+        let series: Vec<(String, Vec<(f64, f64)>)> = app
+            .runs
+            .iter()
+            .filter(|r| {
+                app.marked.contains(&r.listing.id)
+                    || app.marked.is_empty()
+                        && app
+                            .runs
+                            .get(app.run_sel)
+                            .is_some_and(|s| s.listing.id == r.listing.id)
+            })
+            .map(|r| {
+                (
+                    r.listing.id.clone(),
+                    r.metrics
+                        .iter()
+                        .map(|m| (m.epoch as f64, m.score))
+                        .collect(),
+                )
+            })
+            .collect();
+        let max_x = series
+            .iter()
+            .flat_map(|s| s.1.iter().map(|p| p.0))
+            .fold(2.0, f64::max);
+        let ds: Vec<Dataset> = series
+            .iter()
+            .enumerate()
+            .map(|(i, (name, d))| {
+                Dataset::default()
+                    .name(name.clone())
+                    .marker(Marker::Braille)
+                    .graph_type(GraphType::Line)
+                    .style(Style::new().fg(theme::PALETTE[i % theme::PALETTE.len()]))
+                    .data(d)
+            })
+            .collect();
+        f.render_widget(
+            Chart::new(ds)
+                .block(
+                    Block::default()
+                        .borders(Borders::ALL)
+                        .title(" score per epoch (marked runs; space marks) "),
+                )
+                .x_axis(Axis::default().bounds([1.0, max_x]).labels(vec![
+                    Line::raw("1"),
+                    Line::raw(format!("{}", max_x as usize)),
+                ]))
+                .y_axis(
+                    Axis::default()
+                        .bounds([0.0, 1.0])
+                        .labels(vec![Line::raw("0"), Line::raw("1")]),
+                ),
+            lower,
+        );
+    }
+}
+
+/// UTC date and time of a Unix timestamp (civil-from-days, no time crate needed).
+fn date_string(t: u64) -> String {
+    let days = (t / 86_400) as i64;
+    let secs = t % 86_400;
+    let z = days + 719_468;
+    let era = z.div_euclid(146_097);
+    let doe = z - era * 146_097;
+    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
+    let y = yoe + era * 400;
+    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
+    let mp = (5 * doy + 2) / 153;
+    let d = doy - (153 * mp + 2) / 5 + 1;
+    let m = if mp < 10 { mp + 3 } else { mp - 9 };
+    let y = if m <= 2 { y + 1 } else { y };
+    format!(
+        "{y:04}-{m:02}-{d:02} {:02}:{:02}",
+        secs / 3600,
+        (secs / 60) % 60
+    )
+}

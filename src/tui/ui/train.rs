@@ -1,0 +1,295 @@
+//! The train view: the live episode, the training curves, the status line and progress gauge.
+
+use super::grid;
+use crate::tui::app::App;
+use crate::tui::theme;
+use crate::tui::worker::WorkerState;
+use ratatui::Frame;
+use ratatui::layout::{Constraint, Layout, Rect};
+use ratatui::style::{Color, Style};
+use ratatui::symbols::Marker;
+use ratatui::text::{Line, Span};
+use ratatui::widgets::{Axis, Block, Borders, Chart, Dataset, Gauge, GraphType, Paragraph};
+
+pub fn render(app: &App, f: &mut Frame, area: Rect) {
+    let Some(s) = &app.snapshot else {
+        f.render_widget(
+            Paragraph::new("building the model...").block(Block::default().borders(Borders::ALL)),
+            area,
+        );
+        return;
+    };
+    if let WorkerState::Failed(msg) = &s.state {
+        f.render_widget(
+            Paragraph::new(vec![
+                Line::styled("training failed", theme::BAD),
+                Line::raw(msg.clone()),
+            ])
+            .block(Block::default().borders(Borders::ALL)),
+            area,
+        );
+        return;
+    }
+    let [head, main, gauge] = Layout::vertical([
+        Constraint::Length(2),
+        Constraint::Min(8),
+        Constraint::Length(1),
+    ])
+    .areas(area);
+    // Status line.
+    let state = match &s.state {
+        WorkerState::Ready => Span::styled(" READY: press t to start training ", theme::KEY),
+        WorkerState::Running => {
+            Span::styled(" TRAINING ", Style::new().fg(Color::Black).bg(Color::Green))
+        }
+        WorkerState::Paused => {
+            Span::styled(" PAUSED ", Style::new().fg(Color::Black).bg(Color::Yellow))
+        }
+        WorkerState::Finished => {
+            Span::styled(" FINISHED ", Style::new().fg(Color::Black).bg(Color::Cyan))
+        }
+        WorkerState::Stopped => Span::styled(" STOPPED ", theme::WARN),
+        WorkerState::Failed(_) => Span::styled(" FAILED ", theme::BAD),
+    };
+    let progress = if s.epochs > 0 {
+        (s.epoch as f64 + s.update_in_epoch as f64 / s.updates_per_epoch.max(1) as f64)
+            / s.epochs as f64
+    } else {
+        0.0
+    };
+    let remaining = if progress > 0.0 {
+        s.elapsed_s * (1.0 - progress) / progress
+    } else {
+        f64::NAN
+    };
+    let line1 = Line::from(vec![
+        state,
+        Span::raw(format!("  {}  ", s.title)),
+        Span::styled(s.paper_cell.clone(), theme::DIM),
+        Span::raw(format!(
+            "  run: {}",
+            s.run_id.as_deref().unwrap_or("(created on start)")
+        )),
+    ]);
+    let line2 = Line::raw(format!(
+        " epoch {}/{}  update {}/{} (total {})  {:.0} episodes/s  {:.0} agent-steps/s  elapsed {}  remaining {}",
+        (s.epoch + 1).min(s.epochs.max(1)),
+        s.epochs,
+        s.update_in_epoch,
+        s.updates_per_epoch,
+        s.updates,
+        s.episodes_per_s,
+        s.agent_steps_per_s,
+        hms(s.elapsed_s),
+        if remaining.is_finite() {
+            hms(remaining)
+        } else {
+            "-".into()
+        }
+    ));
+    f.render_widget(Paragraph::new(vec![line1, line2]), head);
+    f.render_widget(
+        Gauge::default()
+            .gauge_style(Style::new().fg(Color::Cyan))
+            .ratio(progress.clamp(0.0, 1.0))
+            .label(format!("{:.1}%", progress * 100.0)),
+        gauge,
+    );
+    // Live episode on the left, curves on the right.
+    let gw = s
+        .episode
+        .as_ref()
+        .and_then(|e| e.frames.first())
+        .map_or(30, |fr| {
+            fr.grid.first().map_or(30, |r| r.chars().count()) as u16 + 2
+        });
+    let [left, right] =
+        Layout::horizontal([Constraint::Length(gw.clamp(30, 60)), Constraint::Min(30)]).areas(main);
+    match &s.episode {
+        Some(ep) if !ep.frames.is_empty() => {
+            let k = app.anim_frame.min(ep.frames.len() - 1);
+            let fr = &ep.frames[k];
+            let flash = app.tick % 4 < 2 && grid::has_collision(fr);
+            let mut lines = grid::lines(&fr.text_grid(), flash, &[], &[]);
+            let alive = fr.agents.iter().filter(|a| a.alive).count();
+            lines.push(Line::raw(""));
+            lines.push(Line::styled(
+                format!(
+                    "step {}/{}  agents {alive}  speed x{}",
+                    fr.t,
+                    ep.frames.len() - 1,
+                    app.anim_speed
+                ),
+                theme::DIM,
+            ));
+            lines.push(Line::styled(
+                if ep.success {
+                    "episode: success".to_string()
+                } else {
+                    "episode: failure".to_string()
+                },
+                if ep.success { theme::OK } else { theme::BAD },
+            ));
+            f.render_widget(
+                Paragraph::new(lines).block(
+                    Block::default()
+                        .borders(Borders::ALL)
+                        .title(" live episode (current policy) "),
+                ),
+                left,
+            );
+        }
+        _ => f.render_widget(
+            Paragraph::new("no episode yet").block(Block::default().borders(Borders::ALL)),
+            left,
+        ),
+    }
+    render_curves(f, right, &s.metrics);
+}
+
+fn hms(s: f64) -> String {
+    let s = s.max(0.0) as u64;
+    format!("{}:{:02}:{:02}", s / 3600, (s / 60) % 60, s % 60)
+}
+
+/// (min, max) of a series with a little headroom.
+fn bounds(v: &[(f64, f64)]) -> [f64; 2] {
+    let lo = v.iter().map(|p| p.1).fold(f64::INFINITY, f64::min);
+    let hi = v.iter().map(|p| p.1).fold(f64::NEG_INFINITY, f64::max);
+    if !lo.is_finite() {
+        return [0.0, 1.0];
+    }
+    let pad = ((hi - lo) * 0.1).max(1e-3);
+    [lo - pad, hi + pad]
+}
+
+pub fn render_curves(f: &mut Frame, area: Rect, metrics: &[crate::train::EpochMetrics]) {
+    let [a, b, c] = Layout::vertical([
+        Constraint::Percentage(45),
+        Constraint::Percentage(30),
+        Constraint::Percentage(25),
+    ])
+    .areas(area);
+    let n = metrics.len().max(2) as f64;
+    let score: Vec<(f64, f64)> = metrics.iter().map(|m| (m.epoch as f64, m.score)).collect();
+    let fail: Vec<(f64, f64)> = metrics
+        .iter()
+        .map(|m| (m.epoch as f64, m.failure))
+        .collect();
+    let cur: Vec<(f64, f64)> = metrics
+        .iter()
+        .filter_map(|m| m.curriculum_value.map(|v| (m.epoch as f64, v)))
+        .collect();
+    let reward: Vec<(f64, f64)> = metrics.iter().map(|m| (m.epoch as f64, m.reward)).collect();
+    let bl: Vec<(f64, f64)> = metrics
+        .iter()
+        .map(|m| (m.epoch as f64, m.baseline_loss))
+        .collect();
+    let last = metrics.last();
+    let mut ds = vec![
+        Dataset::default()
+            .name("score")
+            .marker(Marker::Braille)
+            .graph_type(GraphType::Line)
+            .style(Style::new().fg(Color::Green))
+            .data(&score),
+        Dataset::default()
+            .name("failure")
+            .marker(Marker::Braille)
+            .graph_type(GraphType::Line)
+            .style(Style::new().fg(Color::Red))
+            .data(&fail),
+    ];
+    if !cur.is_empty() {
+        ds.push(
+            Dataset::default()
+                .name("curriculum")
+                .marker(Marker::Braille)
+                .graph_type(GraphType::Line)
+                .style(Style::new().fg(Color::Yellow))
+                .data(&cur),
+        );
+    }
+    let title = match last {
+        Some(m) => format!(
+            " score {:.3}  failure {:.3}{} ",
+            m.score,
+            m.failure,
+            m.curriculum_value
+                .map(|v| format!("  curriculum {v:.2}"))
+                .unwrap_or_default()
+        ),
+        None => " score / failure (no epoch yet) ".into(),
+    };
+    let x_axis = || {
+        Axis::default()
+            .bounds([1.0, n])
+            .labels(vec![Line::raw("1"), Line::raw(format!("{}", n as usize))])
+            .style(theme::DIM)
+    };
+    f.render_widget(
+        Chart::new(ds)
+            .block(Block::default().borders(Borders::ALL).title(title))
+            .x_axis(x_axis())
+            .y_axis(
+                Axis::default()
+                    .bounds([0.0, 1.0])
+                    .labels(vec![Line::raw("0"), Line::raw("1")])
+                    .style(theme::DIM),
+            ),
+        a,
+    );
+    let rb = bounds(&reward);
+    f.render_widget(
+        Chart::new(vec![
+            Dataset::default()
+                .marker(Marker::Braille)
+                .graph_type(GraphType::Line)
+                .style(Style::new().fg(Color::Cyan))
+                .data(&reward),
+        ])
+        .block(Block::default().borders(Borders::ALL).title(format!(
+            " reward per episode {} ",
+            last.map(|m| format!("{:.3}", m.reward)).unwrap_or_default()
+        )))
+        .x_axis(x_axis())
+        .y_axis(
+            Axis::default()
+                .bounds(rb)
+                .labels(vec![
+                    Line::raw(format!("{:.2}", rb[0])),
+                    Line::raw(format!("{:.2}", rb[1])),
+                ])
+                .style(theme::DIM),
+        ),
+        b,
+    );
+    let bb = bounds(&bl);
+    f.render_widget(
+        Chart::new(vec![
+            Dataset::default()
+                .marker(Marker::Braille)
+                .graph_type(GraphType::Line)
+                .style(Style::new().fg(Color::Magenta))
+                .data(&bl),
+        ])
+        .block(
+            Block::default().borders(Borders::ALL).title(format!(
+                " baseline loss {} ",
+                last.map(|m| format!("{:.4}", m.baseline_loss))
+                    .unwrap_or_default()
+            )),
+        )
+        .x_axis(x_axis())
+        .y_axis(
+            Axis::default()
+                .bounds(bb)
+                .labels(vec![
+                    Line::raw(format!("{:.3}", bb[0])),
+                    Line::raw(format!("{:.3}", bb[1])),
+                ])
+                .style(theme::DIM),
+        ),
+        c,
+    );
+}

@@ -1,0 +1,372 @@
+//! The training thread. It owns the [`Session`]; the UI only ever sees owned [`Snapshot`]s sent
+//! over a channel (latest wins), and talks back through [`Control`] messages plus a shared stop
+//! flag that interrupts training between two updates. Training never waits for the UI.
+
+use crate::analysis::record::{EpisodeRecord, record_episodes};
+use crate::session::{Session, TrainOutcome};
+use crate::train::{EpochMetrics, ExperimentConfig, Trainer};
+use std::cell::{Cell, RefCell};
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::mpsc::{Receiver, Sender, channel};
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+/// What the UI asks of the trainer.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Control {
+    Start,
+    Pause,
+    Resume,
+    SaveNow,
+    Quit,
+}
+
+#[derive(Clone, Debug, PartialEq)]
+pub enum WorkerState {
+    /// Model built, waiting for Start (no run folder yet).
+    Ready,
+    Running,
+    Paused,
+    Finished,
+    Failed(String),
+    Stopped,
+}
+
+/// Everything the train view draws, owned.
+#[derive(Clone, Debug)]
+pub struct Snapshot {
+    pub run_id: Option<String>,
+    pub title: String,
+    pub paper_cell: String,
+    pub epoch: usize,
+    pub epochs: usize,
+    pub update_in_epoch: usize,
+    pub updates_per_epoch: usize,
+    pub updates: u64,
+    pub metrics: Vec<EpochMetrics>,
+    pub episodes_per_s: f64,
+    pub agent_steps_per_s: f64,
+    pub elapsed_s: f64,
+    pub state: WorkerState,
+    pub message: Option<String>,
+    pub episode: Option<Arc<EpisodeRecord>>,
+}
+
+/// Where the worker's run comes from.
+pub enum Source {
+    /// A new run of this experiment, created under `dir` when training starts.
+    New {
+        dir: PathBuf,
+        cfg: Box<ExperimentConfig>,
+    },
+    /// A saved run to resume.
+    Resume { dir: PathBuf, run: String },
+}
+
+pub struct Worker {
+    pub tx: Sender<Control>,
+    pub rx: Receiver<Snapshot>,
+    pub stop: Arc<AtomicBool>,
+    handle: Option<JoinHandle<()>>,
+}
+
+impl Worker {
+    pub fn spawn(source: Source, threads: usize) -> Worker {
+        let (ctx, crx) = channel();
+        let (stx, srx) = channel();
+        let stop = Arc::new(AtomicBool::new(false));
+        let st = stop.clone();
+        let handle = std::thread::Builder::new()
+            .name("trainer".into())
+            .spawn(move || worker_main(source, threads, crx, stx, st))
+            .ok();
+        Worker {
+            tx: ctx,
+            rx: srx,
+            stop,
+            handle,
+        }
+    }
+
+    /// Send a control; interrupts the current update loop when it must.
+    pub fn send(&self, c: Control) {
+        if matches!(c, Control::Pause | Control::SaveNow | Control::Quit) {
+            self.stop.store(true, Ordering::SeqCst);
+        }
+        let _ = self.tx.send(c);
+    }
+
+    /// Ask the worker to save and stop, and wait for it (quitting).
+    pub fn shutdown(mut self) {
+        self.send(Control::Quit);
+        if let Some(h) = self.handle.take() {
+            let _ = h.join();
+        }
+    }
+}
+
+fn snapshot(
+    tr: &Trainer,
+    run_id: Option<&str>,
+    metrics: &[EpochMetrics],
+    state: WorkerState,
+    episode: Option<Arc<EpisodeRecord>>,
+    rate: (f64, f64),
+    message: Option<String>,
+) -> Snapshot {
+    Snapshot {
+        run_id: run_id.map(str::to_string),
+        title: tr.cfg.name.clone(),
+        paper_cell: tr.cfg.paper_cell.clone().unwrap_or_default(),
+        epoch: tr.epoch,
+        epochs: tr.cfg.train.epochs,
+        update_in_epoch: tr.progress.updates,
+        updates_per_epoch: tr.cfg.train.updates_per_epoch,
+        updates: tr.update,
+        metrics: metrics.to_vec(),
+        episodes_per_s: rate.0,
+        agent_steps_per_s: rate.1,
+        elapsed_s: tr.wall_s,
+        state,
+        message,
+        episode,
+    }
+}
+
+fn live_episode(tr: &Trainer, n: u64) -> Option<Arc<EpisodeRecord>> {
+    let h = tr.hardness(tr.epoch + 1);
+    record_episodes(tr, 1, 1_000_000 + n, h, &[])
+        .into_iter()
+        .next()
+        .map(Arc::new)
+}
+
+fn worker_main(
+    source: Source,
+    threads: usize,
+    crx: Receiver<Control>,
+    stx: Sender<Snapshot>,
+    stop: Arc<AtomicBool>,
+) {
+    // Build the session (or, for a new run, a model to show until Start).
+    let mut session: Option<Session> = None;
+    let mut pending: Option<(PathBuf, Box<ExperimentConfig>)> = None;
+    let preview: Trainer = match source {
+        Source::Resume { dir, run } => match Session::resume(&dir, &run, threads) {
+            Ok(s) => {
+                let cfg = s.trainer.cfg.clone();
+                session = Some(s);
+                match Trainer::new(cfg, 1) {
+                    Ok(t) => t,
+                    Err(e) => return fail(&stx, e.to_string()),
+                }
+            }
+            Err(e) => return fail(&stx, format!("cannot resume {run}: {e}")),
+        },
+        Source::New { dir, cfg } => match Trainer::new((*cfg).clone(), 1) {
+            Ok(t) => {
+                pending = Some((dir, cfg));
+                t
+            }
+            Err(e) => return fail(&stx, e.to_string()),
+        },
+    };
+    let mut metrics: Vec<EpochMetrics> = session
+        .as_ref()
+        .and_then(|s| s.run.read_metrics().ok())
+        .unwrap_or_default();
+    let mut n_ep = 0u64;
+    let shown = session.as_ref().map_or(&preview, |s| &s.trainer);
+    let _ = stx.send(snapshot(
+        shown,
+        session.as_ref().map(|s| s.run.id()),
+        &metrics,
+        if session.is_some() {
+            WorkerState::Paused
+        } else {
+            WorkerState::Ready
+        },
+        live_episode(shown, 0),
+        (0.0, 0.0),
+        None,
+    ));
+    // Wait for Start / Resume.
+    loop {
+        match crx.recv() {
+            Ok(Control::Start) | Ok(Control::Resume) => break,
+            Ok(Control::Quit) | Err(_) => return,
+            Ok(_) => {}
+        }
+    }
+    if session.is_none()
+        && let Some((dir, cfg)) = pending.take()
+    {
+        match Session::create(&dir, *cfg, threads) {
+            Ok(s) => session = Some(s),
+            Err(e) => return fail(&stx, format!("cannot create the run: {e}")),
+        }
+    }
+    let Some(mut session) = session else { return };
+    let run_id = session.run.id().to_string();
+    loop {
+        stop.store(false, Ordering::SeqCst);
+        let mut last_send = Instant::now();
+        let mut window = (Instant::now(), 0usize, 0u64);
+        let mut last_episode = Instant::now();
+        let live: RefCell<Option<Arc<EpisodeRecord>>> = RefCell::new(None);
+        let rate = Cell::new((0.0, 0.0));
+        let shared_metrics = RefCell::new(std::mem::take(&mut metrics));
+        let res = {
+            let stx2 = stx.clone();
+            let run_id = run_id.clone();
+            session.train(
+                &stop,
+                |m, tr| {
+                    shared_metrics.borrow_mut().push(m.clone());
+                    let _ = stx2.send(snapshot(
+                        tr,
+                        Some(&run_id),
+                        &shared_metrics.borrow(),
+                        WorkerState::Running,
+                        live.borrow().clone(),
+                        rate.get(),
+                        None,
+                    ));
+                },
+                |tr, _, s| {
+                    window.1 += s.episodes;
+                    window.2 += s.agent_steps;
+                    let dt = window.0.elapsed().as_secs_f64();
+                    if dt > 1.0 {
+                        rate.set((window.1 as f64 / dt, window.2 as f64 / dt));
+                        window = (Instant::now(), 0, 0);
+                    }
+                    if last_episode.elapsed() > Duration::from_secs(3) || live.borrow().is_none() {
+                        n_ep += 1;
+                        *live.borrow_mut() = live_episode(tr, n_ep);
+                        last_episode = Instant::now();
+                    }
+                    if last_send.elapsed() > Duration::from_millis(100) {
+                        let _ = stx2.send(snapshot(
+                            tr,
+                            Some(&run_id),
+                            &shared_metrics.borrow(),
+                            WorkerState::Running,
+                            live.borrow().clone(),
+                            rate.get(),
+                            None,
+                        ));
+                        last_send = Instant::now();
+                    }
+                },
+            )
+        };
+        metrics = shared_metrics.into_inner();
+        let rate = rate.get();
+        let shown = &session.trainer;
+        match res {
+            Ok(TrainOutcome::Finished) => {
+                let _ = stx.send(snapshot(
+                    shown,
+                    Some(&run_id),
+                    &metrics,
+                    WorkerState::Finished,
+                    live_episode(shown, n_ep),
+                    rate,
+                    Some("training finished".into()),
+                ));
+                // Stay alive for Quit.
+                while let Ok(c) = crx.recv() {
+                    if c == Control::Quit {
+                        return;
+                    }
+                }
+                return;
+            }
+            Err(e) => return fail(&stx, e.to_string()),
+            Ok(TrainOutcome::Stopped) => {
+                // The session saved a checkpoint of this exact point. Now see why we stopped.
+                let mut paused = false;
+                loop {
+                    let c = match crx.recv() {
+                        Ok(c) => c,
+                        Err(_) => return,
+                    };
+                    match c {
+                        Control::Quit => {
+                            let _ = stx.send(snapshot(
+                                shown,
+                                Some(&run_id),
+                                &metrics,
+                                WorkerState::Stopped,
+                                None,
+                                rate,
+                                Some("checkpoint saved".into()),
+                            ));
+                            return;
+                        }
+                        Control::SaveNow if !paused => {
+                            let _ = stx.send(snapshot(
+                                shown,
+                                Some(&run_id),
+                                &metrics,
+                                WorkerState::Running,
+                                live_episode(shown, n_ep),
+                                rate,
+                                Some(format!("checkpoint saved at update {}", shown.update)),
+                            ));
+                            break;
+                        }
+                        Control::SaveNow => {
+                            let _ = stx.send(snapshot(
+                                shown,
+                                Some(&run_id),
+                                &metrics,
+                                WorkerState::Paused,
+                                None,
+                                rate,
+                                Some(format!("checkpoint saved at update {}", shown.update)),
+                            ));
+                        }
+                        Control::Pause => {
+                            paused = true;
+                            let _ = session.set_status(crate::runs::RunState::Paused, None);
+                            let _ = stx.send(snapshot(
+                                shown,
+                                Some(&run_id),
+                                &metrics,
+                                WorkerState::Paused,
+                                live_episode(shown, n_ep),
+                                rate,
+                                Some("paused (checkpoint saved)".into()),
+                            ));
+                        }
+                        Control::Resume | Control::Start => break,
+                    }
+                }
+            }
+        }
+    }
+}
+
+fn fail(stx: &Sender<Snapshot>, msg: String) {
+    let _ = stx.send(Snapshot {
+        run_id: None,
+        title: String::new(),
+        paper_cell: String::new(),
+        epoch: 0,
+        epochs: 0,
+        update_in_epoch: 0,
+        updates_per_epoch: 0,
+        updates: 0,
+        metrics: Vec::new(),
+        episodes_per_s: 0.0,
+        agent_steps_per_s: 0.0,
+        elapsed_s: 0.0,
+        state: WorkerState::Failed(msg),
+        message: None,
+        episode: None,
+    });
+}
