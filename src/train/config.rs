@@ -131,6 +131,10 @@ pub struct TrainConfig {
     pub loss_scale: LossScale,
     /// Global gradient-norm clipping (0 = off, the code's default `--max_grad_norm 0`).
     pub max_grad_norm: f32,
+    /// Linear learning-rate decay: from the optimiser's lr at epoch 1 to this value at the last
+    /// epoch (`None` keeps it constant, as the paper and the traffic code do).
+    #[serde(default)]
+    pub lr_final: Option<f32>,
     pub curriculum: Option<Curriculum>,
     pub bptt: Bptt,
     /// Episodes used by `commnet eval` by default.
@@ -154,6 +158,7 @@ impl Default for TrainConfig {
             returns: ReturnMode::SlotMean,
             loss_scale: LossScale::PerEpisode,
             max_grad_norm: 0.0,
+            lr_final: None,
             curriculum: None,
             bptt: Bptt::Truncated {
                 window: 10,

@@ -237,6 +237,19 @@ impl Trainer {
         self.threads
     }
 
+    /// The learning rate of `epoch` under `train.lr_final` (linear from the configured lr).
+    pub fn scheduled_lr(&self, epoch: usize) -> Option<f32> {
+        let last = self.cfg.train.lr_final?;
+        let first = match self.cfg.train.optimizer {
+            OptimizerConfig::RmsProp { lr, .. }
+            | OptimizerConfig::Adam { lr, .. }
+            | OptimizerConfig::Sgd { lr, .. } => lr,
+        };
+        let e = self.cfg.train.epochs.max(2);
+        let f = (epoch.saturating_sub(1) as f32 / (e - 1) as f32).clamp(0.0, 1.0);
+        Some(first + (last - first) * f)
+    }
+
     /// Curriculum hardness at the start of `epoch` (1-based).
     pub fn hardness(&self, epoch: usize) -> f64 {
         self.cfg.train.curriculum.map_or(0.0, |c| c.hardness(epoch))
@@ -332,6 +345,9 @@ impl Trainer {
     ) -> Result<Option<EpochMetrics>, TrainError> {
         let epoch = self.epoch + 1;
         self.apply_curriculum(epoch);
+        if let Some(lr) = self.scheduled_lr(epoch) {
+            self.opt.set_learning_rate(lr);
+        }
         let start = Instant::now();
         let n = self.cfg.train.updates_per_epoch;
         while self.progress.updates < n {

@@ -273,13 +273,11 @@ pub fn render_curves(f: &mut Frame, area: Rect, metrics: &[crate::train::EpochMe
                 .style(Style::new().fg(Color::Magenta))
                 .data(&bl),
         ])
-        .block(
-            Block::default().borders(Borders::ALL).title(format!(
+        .block(Block::default().borders(Borders::ALL).title(format!(
                 " baseline loss {} ",
                 last.map(|m| format!("{:.4}", m.baseline_loss))
                     .unwrap_or_default()
-            )),
-        )
+            )))
         .x_axis(x_axis())
         .y_axis(
             Axis::default()

@@ -1,0 +1,109 @@
+//! End to end: the real binary in a pseudo-terminal. Keys go in, the screen comes back through
+//! a terminal parser; the train view must show a rising epoch counter, and quitting must leave a
+//! checkpoint behind.
+
+use portable_pty::{CommandBuilder, PtySize, native_pty_system};
+use std::io::{Read, Write};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+fn epoch_on(screen: &str) -> Option<usize> {
+    let i = screen.find(" epoch ")?;
+    let rest = &screen[i + 7..];
+    rest.split('/').next()?.trim().parse().ok()
+}
+
+#[test]
+fn the_real_binary_trains_in_a_terminal_and_quits_with_a_checkpoint() {
+    let dir = tempfile::tempdir().unwrap();
+    let pty = native_pty_system();
+    let pair = pty
+        .openpty(PtySize {
+            rows: 36,
+            cols: 120,
+            pixel_width: 0,
+            pixel_height: 0,
+        })
+        .expect("a pseudo-terminal");
+    let mut cmd = CommandBuilder::new(env!("CARGO_BIN_EXE_commnet"));
+    cmd.args([
+        "--dir",
+        dir.path().to_str().unwrap(),
+        "tui",
+        "--threads",
+        "1",
+        "--set",
+        "train.episodes_per_update=16",
+        "--set",
+        "train.updates_per_epoch=2",
+    ]);
+    cmd.env("TERM", "xterm-256color");
+    let mut child = pair.slave.spawn_command(cmd).expect("spawn the binary");
+    drop(pair.slave);
+    let parser = Arc::new(Mutex::new(vt100::Parser::new(
+        std::num::NonZeroU16::new(36).unwrap(),
+        std::num::NonZeroU16::new(120).unwrap(),
+        0,
+    )));
+    let mut reader = pair.master.try_clone_reader().unwrap();
+    let p2 = parser.clone();
+    std::thread::spawn(move || {
+        let mut buf = [0u8; 8192];
+        while let Ok(n) = reader.read(&mut buf) {
+            if n == 0 {
+                break;
+            }
+            p2.lock().unwrap().process(&buf[..n]);
+        }
+    });
+    let mut writer = pair.master.take_writer().unwrap();
+    let screen = || parser.lock().unwrap().screen().contents();
+    let wait = |what: &str, cond: &dyn Fn(&str) -> bool| {
+        let start = Instant::now();
+        loop {
+            let s = screen();
+            if cond(&s) {
+                return s;
+            }
+            assert!(
+                start.elapsed() < Duration::from_secs(180),
+                "timed out waiting for {what}; screen:\n{s}"
+            );
+            std::thread::sleep(Duration::from_millis(50));
+        }
+    };
+    wait("the ready screen", &|s| s.contains("READY: press t"));
+    writer.write_all(b"t").unwrap();
+    writer.flush().unwrap();
+    let s1 = wait("training", &|s| {
+        s.contains("TRAINING") && epoch_on(s).is_some_and(|e| e >= 2)
+    });
+    let e1 = epoch_on(&s1).unwrap();
+    let s2 = wait("a later epoch", &|s| {
+        epoch_on(s).is_some_and(|e| e > e1 + 1)
+    });
+    println!("first:\n{s1}\nlater:\n{s2}");
+    writer.write_all(b"q").unwrap();
+    writer.flush().unwrap();
+    let start = Instant::now();
+    loop {
+        if let Some(status) = child.try_wait().unwrap() {
+            assert!(status.success(), "the binary exits cleanly");
+            break;
+        }
+        assert!(
+            start.elapsed() < Duration::from_secs(60),
+            "the binary did not quit"
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let runs: Vec<_> = std::fs::read_dir(dir.path()).unwrap().collect();
+    assert_eq!(runs.len(), 1);
+    let run = runs[0].as_ref().unwrap().path();
+    assert!(
+        run.join("checkpoint.bin").exists(),
+        "quitting leaves a checkpoint"
+    );
+    let status = std::fs::read_to_string(run.join("status.json")).unwrap();
+    assert!(status.contains("stopped"), "{status}");
+}
