@@ -214,3 +214,22 @@ fn broken_files_give_errors_that_name_them_and_nothing_is_overwritten() {
         .to_string();
     assert!(e.contains("no-such-run"), "{e}");
 }
+
+#[test]
+fn every_preset_builds_and_takes_a_training_step() {
+    for name in presets::names() {
+        let cfg = presets::load(name)
+            .unwrap()
+            .with_overrides(&[
+                "train.episodes_per_update=4".into(),
+                "train.updates_per_epoch=1".into(),
+            ])
+            .unwrap();
+        let mut t = Trainer::new(cfg, 2).unwrap_or_else(|e| panic!("{name}: {e}"));
+        let before = weights(&t);
+        let s = t.update_once().unwrap_or_else(|e| panic!("{name}: {e}"));
+        assert!(s.loss.is_finite(), "{name}");
+        assert_eq!(s.episodes, 4);
+        assert_ne!(before, weights(&t), "{name}: the update moved the weights");
+    }
+}

@@ -6,24 +6,112 @@ use super::config::{ConfigError, ExperimentConfig};
 /// (name, JSON) of every shipped preset.
 pub const PRESETS: &[(&str, &str)] = &[
     (
-        "levers-commnet-supervised",
-        include_str!("../../assets/presets/levers-commnet-supervised.json"),
-    ),
-    (
         "levers-commnet-reinforce",
         include_str!("../../assets/presets/levers-commnet-reinforce.json"),
     ),
     (
-        "levers-independent-supervised",
-        include_str!("../../assets/presets/levers-independent-supervised.json"),
+        "levers-commnet-supervised",
+        include_str!("../../assets/presets/levers-commnet-supervised.json"),
     ),
     (
         "levers-independent-reinforce",
         include_str!("../../assets/presets/levers-independent-reinforce.json"),
     ),
     (
+        "levers-independent-supervised",
+        include_str!("../../assets/presets/levers-independent-supervised.json"),
+    ),
+    (
+        "traffic-easy-commnet-mlp",
+        include_str!("../../assets/presets/traffic-easy-commnet-mlp.json"),
+    ),
+    (
+        "traffic-easy-discrete-mlp",
+        include_str!("../../assets/presets/traffic-easy-discrete-mlp.json"),
+    ),
+    (
+        "traffic-easy-independent-mlp",
+        include_str!("../../assets/presets/traffic-easy-independent-mlp.json"),
+    ),
+    (
+        "traffic-hard-commnet-rnn",
+        include_str!("../../assets/presets/traffic-hard-commnet-rnn.json"),
+    ),
+    (
+        "traffic-hard-commnet-rnn-local",
+        include_str!("../../assets/presets/traffic-hard-commnet-rnn-local.json"),
+    ),
+    (
+        "traffic-hard-discrete-rnn",
+        include_str!("../../assets/presets/traffic-hard-discrete-rnn.json"),
+    ),
+    (
+        "traffic-hard-independent-rnn",
+        include_str!("../../assets/presets/traffic-hard-independent-rnn.json"),
+    ),
+    (
+        "traffic-medium-commnet-lstm",
+        include_str!("../../assets/presets/traffic-medium-commnet-lstm.json"),
+    ),
+    (
         "traffic-medium-commnet-mlp",
         include_str!("../../assets/presets/traffic-medium-commnet-mlp.json"),
+    ),
+    (
+        "traffic-medium-commnet-mlp-vision0",
+        include_str!("../../assets/presets/traffic-medium-commnet-mlp-vision0.json"),
+    ),
+    (
+        "traffic-medium-commnet-mlp-vision2",
+        include_str!("../../assets/presets/traffic-medium-commnet-mlp-vision2.json"),
+    ),
+    (
+        "traffic-medium-commnet-rnn",
+        include_str!("../../assets/presets/traffic-medium-commnet-rnn.json"),
+    ),
+    (
+        "traffic-medium-discrete-lstm",
+        include_str!("../../assets/presets/traffic-medium-discrete-lstm.json"),
+    ),
+    (
+        "traffic-medium-discrete-mlp",
+        include_str!("../../assets/presets/traffic-medium-discrete-mlp.json"),
+    ),
+    (
+        "traffic-medium-discrete-rnn",
+        include_str!("../../assets/presets/traffic-medium-discrete-rnn.json"),
+    ),
+    (
+        "traffic-medium-fc-lstm",
+        include_str!("../../assets/presets/traffic-medium-fc-lstm.json"),
+    ),
+    (
+        "traffic-medium-fc-mlp",
+        include_str!("../../assets/presets/traffic-medium-fc-mlp.json"),
+    ),
+    (
+        "traffic-medium-fc-rnn",
+        include_str!("../../assets/presets/traffic-medium-fc-rnn.json"),
+    ),
+    (
+        "traffic-medium-independent-lstm",
+        include_str!("../../assets/presets/traffic-medium-independent-lstm.json"),
+    ),
+    (
+        "traffic-medium-independent-mlp",
+        include_str!("../../assets/presets/traffic-medium-independent-mlp.json"),
+    ),
+    (
+        "traffic-medium-independent-mlp-vision0",
+        include_str!("../../assets/presets/traffic-medium-independent-mlp-vision0.json"),
+    ),
+    (
+        "traffic-medium-independent-mlp-vision2",
+        include_str!("../../assets/presets/traffic-medium-independent-mlp-vision2.json"),
+    ),
+    (
+        "traffic-medium-independent-rnn",
+        include_str!("../../assets/presets/traffic-medium-independent-rnn.json"),
     ),
 ];
 
