@@ -196,18 +196,25 @@ impl Session {
     }
 
     /// Evaluate at the final curriculum and append the report to the run's `evals.jsonl`.
-    pub fn evaluate(&self, episodes: usize, eval_seed: u64) -> Result<EvalReport, SessionError> {
-        let r = self.trainer.evaluate(episodes, eval_seed, 1.0);
+    pub fn evaluate(
+        &self,
+        episodes: usize,
+        eval_seed: u64,
+        greedy: bool,
+    ) -> Result<EvalReport, SessionError> {
+        let r = self.trainer.evaluate_with(episodes, eval_seed, 1.0, greedy);
         #[derive(Serialize)]
         struct Line<'a> {
             epoch: usize,
             eval_seed: u64,
+            greedy: bool,
             #[serde(flatten)]
             report: &'a EvalReport,
         }
         let line = Line {
             epoch: self.trainer.epoch,
             eval_seed,
+            greedy,
             report: &r,
         };
         let path = self.run.path().join("evals.jsonl");

@@ -162,31 +162,72 @@ pub fn run(a: &BenchArgs) -> Result<()> {
         2.0 * (D * INPUT * n) as f64 / t.as_secs_f64() / 1e9
     );
 
-    println!("== training throughput (environment + forward + backward + update)");
+    println!("== training throughput (environment + forward + backward + update), levers");
     let updates = if a.quick { 3 } else { 20 };
     for name in ["levers-commnet-reinforce", "levers-commnet-supervised"] {
         for threads in [1usize, 2] {
             let cfg = presets::load(name)?;
             let mut tr = Trainer::new(cfg, threads)?;
-            tr.update_once()?;
-            let start = Instant::now();
-            let mut eps = 0usize;
-            let mut agent_steps = 0u64;
-            for _ in 0..updates {
-                let s = tr.update_once()?;
-                eps += s.episodes;
-                agent_steps += s.agent_steps;
-            }
-            let dt = start.elapsed().as_secs_f64();
+            let (eps, steps, dt) = measure(&mut tr, updates)?;
             println!(
                 "  {name:<28} {threads} thread{}: {:>9.0} episodes/s  {:>10.0} agent-steps/s  ({:.1} ms/update of {} episodes)",
                 if threads == 1 { " " } else { "s" },
-                eps as f64 / dt,
-                agent_steps as f64 / dt,
-                dt * 1e3 / updates as f64,
+                eps,
+                steps,
+                dt * 1e3,
                 tr.cfg.train.episodes_per_update
             );
         }
     }
+    println!(
+        "== training throughput, traffic junction medium, B = 288 (alive agents only in agent-steps)"
+    );
+    let updates = if a.quick { 2 } else { 10 };
+    for name in ["traffic-medium-commnet-mlp", "traffic-medium-commnet-lstm"] {
+        for threads in [1usize, 2] {
+            let mut per_h = Vec::new();
+            for h in [0.0f64, 0.5, 1.0] {
+                let cfg = presets::load(name)?;
+                let mut tr = Trainer::new(cfg, threads)?;
+                tr.set_hardness(h);
+                let (eps, steps, dt) = measure(&mut tr, updates)?;
+                per_h.push(eps);
+                println!(
+                    "  {name:<28} {threads} thread{} curriculum h = {h:.1}: {:>7.0} episodes/s  {:>9.0} agent-steps/s  ({:.0} ms/update)",
+                    if threads == 1 { " " } else { "s" },
+                    eps,
+                    steps,
+                    dt * 1e3
+                );
+            }
+            // The paper's protocol: 100 epochs at h = 0, 100 rising (about h = 0.5 on average), 100 at
+            // h = 1; 100 updates of 288 episodes each.
+            let secs: f64 = per_h.iter().map(|e| 100.0 * 100.0 * 288.0 / e).sum();
+            println!(
+                "  {name:<28} {threads} thread{}: full protocol (300 x 100 x 288 = 8.64M episodes) about {:.0} min",
+                if threads == 1 { " " } else { "s" },
+                secs / 60.0
+            );
+        }
+    }
     Ok(())
+}
+
+/// Run `updates` updates after one warm-up; (episodes/s, alive agent-steps/s, s per update).
+fn measure(tr: &mut Trainer, updates: usize) -> Result<(f64, f64, f64)> {
+    tr.update_once()?;
+    let start = Instant::now();
+    let mut eps = 0usize;
+    let mut agent_steps = 0u64;
+    for _ in 0..updates {
+        let s = tr.update_once()?;
+        eps += s.episodes;
+        agent_steps += s.agent_steps;
+    }
+    let dt = start.elapsed().as_secs_f64();
+    Ok((
+        eps as f64 / dt,
+        agent_steps as f64 / dt,
+        dt / updates as f64,
+    ))
 }

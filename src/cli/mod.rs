@@ -103,6 +103,9 @@ pub struct EvalArgs {
     pub seed: u64,
     #[arg(long)]
     pub threads: Option<usize>,
+    /// Take each agent's most probable action instead of sampling (the code samples).
+    #[arg(long)]
+    pub greedy: bool,
 }
 
 #[derive(clap::Args, Debug)]

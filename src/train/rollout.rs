@@ -33,6 +33,9 @@ pub struct UpdatePlan {
     pub bptt: Bptt,
     /// Seeds from the evaluation stream instead of the training one; no backward pass.
     pub eval: bool,
+    /// Take each head's most probable action instead of sampling (evaluation only; the code
+    /// samples even at test time, notes 3.1).
+    pub greedy: bool,
 }
 
 /// Per-shard totals for one update.
@@ -315,7 +318,12 @@ impl Shard {
                 let k = m.nrows();
                 for c in 0..n_cols {
                     let e = self.col_ep[col_start + c] as usize;
-                    let a = sample_log_probs(&mut self.rngs[e], &m.as_slice()[c * k..(c + 1) * k]);
+                    let col = &m.as_slice()[c * k..(c + 1) * k];
+                    let a = if plan.greedy {
+                        argmax(col)
+                    } else {
+                        sample_log_probs(&mut self.rngs[e], col)
+                    };
                     self.col_act[act_base + c * n_heads + h] = a as u32;
                 }
             }
@@ -625,6 +633,17 @@ pub fn build_graph(
             }
         }
     }
+}
+
+/// Index of the largest value (the first one on ties).
+pub fn argmax(v: &[f32]) -> usize {
+    let mut best = 0;
+    for (i, &x) in v.iter().enumerate() {
+        if x > v[best] {
+            best = i;
+        }
+    }
+    best
 }
 
 /// Draw an index from a column of log-probabilities.

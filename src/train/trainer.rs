@@ -255,6 +255,16 @@ impl Trainer {
         self.cfg.train.curriculum.map_or(0.0, |c| c.hardness(epoch))
     }
 
+    /// Put every training environment at curriculum hardness `h` (benchmarks, previews); the
+    /// next epoch re-applies the schedule.
+    pub fn set_hardness(&mut self, h: f64) {
+        for s in &mut self.shards {
+            for e in &mut s.envs {
+                e.set_curriculum(h);
+            }
+        }
+    }
+
     fn apply_curriculum(&mut self, epoch: usize) {
         let h = self.hardness(epoch);
         for s in &mut self.shards {
@@ -279,6 +289,7 @@ impl Trainer {
             loss_scale: t.loss_scale,
             bptt: t.bptt,
             eval,
+            greedy: false,
         }
     }
 
@@ -410,6 +421,17 @@ impl Trainer {
     /// Evaluate the current policy on `episodes` fresh episodes (an evaluation seed stream that
     /// training never uses) at curriculum hardness `hardness` (1 = the final curriculum).
     pub fn evaluate(&self, episodes: usize, eval_seed: u64, hardness: f64) -> EvalReport {
+        self.evaluate_with(episodes, eval_seed, hardness, false)
+    }
+
+    /// [`Trainer::evaluate`], optionally taking the most probable action instead of sampling.
+    pub fn evaluate_with(
+        &self,
+        episodes: usize,
+        eval_seed: u64,
+        hardness: f64,
+        greedy: bool,
+    ) -> EvalReport {
         let mut shards = Self::make_shards(&self.cfg.task, episodes, self.threads);
         for s in &mut shards {
             for e in &mut s.envs {
@@ -426,6 +448,7 @@ impl Trainer {
         for p in &mut plans {
             p.update = eval_seed;
             p.total_episodes = episodes;
+            p.greedy = greedy;
         }
         let model = &self.model;
         let stats: Vec<ShardStats> = self.pool.install(|| {
