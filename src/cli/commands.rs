@@ -118,14 +118,19 @@ pub fn eval(dir: &Path, a: &EvalArgs) -> Result<()> {
     }
     let start = Instant::now();
     let r = s
-        .evaluate(n, a.seed)
+        .evaluate(n, a.seed, a.greedy)
         .context("cannot record the evaluation")?;
     println!(
-        "run {} at epoch {}: {} fresh episodes (eval seed {}), {:.1}s",
+        "run {} at epoch {}: {} fresh episodes (eval seed {}), actions {}, {:.1}s",
         s.run.id(),
         s.trainer.epoch,
         r.episodes,
         a.seed,
+        if a.greedy {
+            "greedy (most probable)"
+        } else {
+            "sampled (as the code)"
+        },
         start.elapsed().as_secs_f64()
     );
     println!(
