@@ -298,6 +298,7 @@ impl Controller {
         &self,
         g: &mut Graph,
         h: Var,
+        scratch: &mut Scratch,
         sample: &mut dyn FnMut(usize, &[f32]) -> u32,
     ) -> WordChoice {
         let (_, out_w, out_b) = self.talk.expect("discrete model has talk parameters");
@@ -306,9 +307,9 @@ impl Controller {
         let lp = g.log_softmax(logits);
         let m = g.value(lp);
         let k = m.nrows();
-        let words = (0..m.ncols())
-            .map(|j| sample(j, &m.as_slice()[j * k..(j + 1) * k]))
-            .collect();
+        let mut words = scratch.word_vecs.pop().unwrap_or_default();
+        words.clear();
+        words.extend((0..m.ncols()).map(|j| sample(j, &m.as_slice()[j * k..(j + 1) * k])));
         WordChoice {
             log_probs: lp,
             words,
@@ -348,8 +349,12 @@ impl Controller {
         let cfg = &self.spec.cfg;
         let n = b.n();
         let d = cfg.hidden;
-        let mut messages = Vec::new();
-        let mut words = Vec::new();
+        // Output vectors come from the scratch pool (handed back by `Scratch::recycle`), so a
+        // step allocates nothing once the pool is warm.
+        let mut messages = std::mem::take(&mut scratch.messages);
+        messages.clear();
+        let mut words = std::mem::take(&mut scratch.words);
+        words.clear();
         let mut out_carry = Carry::default();
         let h = match (cfg.module, cfg.mlp_cell) {
             (ModuleKind::Mlp, MlpCell::Deep { .. }) => {
@@ -392,7 +397,7 @@ impl Controller {
                     pre = self.act(g, pre);
                     h = Some(pre);
                     if self.talk.is_some() && hop + 1 < cfg.hops {
-                        words.push(self.sample_words(g, pre, sample));
+                        words.push(self.sample_words(g, pre, scratch, sample));
                     }
                 }
                 h.expect("hops >= 1")
@@ -443,20 +448,18 @@ impl Controller {
                 };
                 out_carry.h = Some(h);
                 if self.talk.is_some() {
-                    words.push(self.sample_words(g, h, sample));
+                    words.push(self.sample_words(g, h, scratch, sample));
                 }
                 h
             }
         };
-        let log_probs = self
-            .heads
-            .iter()
-            .map(|&(w, bb)| {
-                let (w, bb) = (g.param(w), g.param(bb));
-                let logits = g.linear(h, w, Some(bb));
-                g.log_softmax(logits)
-            })
-            .collect();
+        let mut log_probs = std::mem::take(&mut scratch.log_probs);
+        log_probs.clear();
+        for &(w, bb) in &self.heads {
+            let (w, bb) = (g.param(w), g.param(bb));
+            let logits = g.linear(h, w, Some(bb));
+            log_probs.push(g.log_softmax(logits));
+        }
         let (bw, bb) = (g.param(self.baseline.0), g.param(self.baseline.1));
         let baseline = g.linear(h, bw, Some(bb));
         StepOutput {
@@ -510,6 +513,23 @@ pub struct Scratch {
     idx: Vec<u32>,
     word_offsets: Vec<u32>,
     word_idx: Vec<u32>,
+    log_probs: Vec<Var>,
+    messages: Vec<Var>,
+    words: Vec<WordChoice>,
+    word_vecs: Vec<Vec<u32>>,
+}
+
+impl Scratch {
+    /// Hand a step's output vectors back for reuse by the next step.
+    pub fn recycle(&mut self, out: StepOutput) {
+        self.log_probs = out.log_probs;
+        self.messages = out.messages;
+        let mut words = out.words;
+        for w in words.drain(..) {
+            self.word_vecs.push(w.words);
+        }
+        self.words = words;
+    }
 }
 
 /// Copy a matrix column (one agent's vector) out of a value, for recording.

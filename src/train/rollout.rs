@@ -84,9 +84,12 @@ impl ShardStats {
 struct StepRec {
     col_start: usize,
     col_end: usize,
-    log_probs: Vec<Var>,
+    /// The step's head log-probabilities are `rec_vars[lp_start..lp_start + n_heads]`, its word
+    /// log-probabilities the next `n_words`.
+    lp_start: usize,
+    n_heads: usize,
+    n_words: usize,
     baseline: Var,
-    words: Vec<Var>,
     word_start: usize,
     /// Node index at the start of this step (truncated BPTT marks).
     mark: usize,
@@ -122,6 +125,13 @@ pub struct Shard {
     targets_f: Vec<f32>,
     wb: Vec<f32>,
     recs: Vec<StepRec>,
+    rec_vars: Vec<Var>,
+    done: Vec<bool>,
+    togo: Vec<f32>,
+    bvals: Vec<f32>,
+    loss_nodes: Vec<Var>,
+    loss_ranges: Vec<(usize, usize)>,
+    seeds: Vec<Var>,
     /// Forced actions (step, episode, slot, head-0 action) applied after sampling: "take the
     /// wheel". Sampling still draws as usual, so everything else in the episode stays the same
     /// as without the override up to that step.
@@ -158,6 +168,13 @@ impl Shard {
             targets_f: Vec::new(),
             wb: Vec::new(),
             recs: Vec::new(),
+            rec_vars: Vec::new(),
+            done: Vec::new(),
+            togo: Vec::new(),
+            bvals: Vec::new(),
+            loss_nodes: Vec::new(),
+            loss_ranges: Vec::new(),
+            seeds: Vec::new(),
             overrides: Vec::new(),
         }
     }
@@ -234,7 +251,9 @@ impl Shard {
         };
         let mut g = self.tape.graph(&model.params);
         let mut carry = Carry::default();
-        let mut done = vec![false; n_ep];
+        self.done.clear();
+        self.done.resize(n_ep, false);
+        self.rec_vars.clear();
         for t in 0..t_max {
             // 1. Columns and observations.
             self.offsets.clear();
@@ -247,7 +266,7 @@ impl Shard {
             for (e, env) in self.envs.iter().enumerate() {
                 let gstart = self.slots.len();
                 for j in 0..j_slots {
-                    let alive = !done[e] && env.active(j);
+                    let alive = !self.done[e] && env.active(j);
                     if !alive && !all_slots {
                         continue;
                     }
@@ -308,7 +327,6 @@ impl Shard {
                 &mut self.scratch,
                 &mut sample,
             );
-            carry = out.carry;
             // 3. Sample actions per column (the code samples, even at test time, notes 3.1).
             self.col_act
                 .resize(self.col_act.len() + n_cols * n_heads, 0);
@@ -360,19 +378,25 @@ impl Shard {
                     &self.graph_now
                 },
             });
+            let lp_start = self.rec_vars.len();
+            self.rec_vars.extend_from_slice(&out.log_probs);
+            self.rec_vars.extend(out.words.iter().map(|w| w.log_probs));
             self.recs.push(StepRec {
                 col_start,
                 col_end: col_start + n_cols,
-                log_probs: out.log_probs.clone(),
+                lp_start,
+                n_heads: out.log_probs.len(),
+                n_words: out.words.len(),
                 baseline: out.baseline,
-                words: out.words.iter().map(|w| w.log_probs).collect(),
                 word_start,
                 mark,
             });
+            carry = out.carry;
+            self.scratch.recycle(out);
             // 4. Step the environments.
             let mut c = 0;
             for (e, env) in self.envs.iter_mut().enumerate() {
-                if done[e] {
+                if self.done[e] {
                     c += self.groups[e].len();
                     continue;
                 }
@@ -390,7 +414,7 @@ impl Shard {
                 let base = (e * t_max + t) * j_slots;
                 self.rewards[base..base + j_slots].copy_from_slice(&self.step_rewards);
                 if finished {
-                    done[e] = true;
+                    self.done[e] = true;
                 }
             }
             stats.steps += 1;
@@ -408,7 +432,7 @@ impl Shard {
                     },
                 );
             }
-            if done.iter().all(|&d| d) {
+            if self.done.iter().all(|&d| d) {
                 break;
             }
         }
@@ -434,6 +458,7 @@ impl Shard {
                 &mut g,
                 &self.envs,
                 &self.recs[0],
+                &self.rec_vars,
                 &mut self.targets,
                 &mut self.weights,
                 plan,
@@ -446,24 +471,28 @@ impl Shard {
             LossScale::PerEpisode => plan.total_episodes as f32,
             LossScale::Sum => 1.0,
         };
-        let mut togo = vec![0.0f32; n_ep];
+        self.togo.clear();
         for e in 0..n_ep {
-            togo[e] = self.terminal[e * j_slots..(e + 1) * j_slots].iter().sum();
+            self.togo
+                .push(self.terminal[e * j_slots..(e + 1) * j_slots].iter().sum());
         }
         let team_scale = match plan.returns {
             ReturnMode::SlotMean => 1.0 / j_slots as f32,
             ReturnMode::TeamSum => 1.0,
         };
-        let mut seeds_v: Vec<Var> = Vec::with_capacity(steps_run * 2);
-        let mut step_loss_nodes: Vec<Vec<Var>> = vec![Vec::new(); steps_run];
+        self.loss_nodes.clear();
+        self.loss_ranges.clear();
+        self.loss_ranges.resize(steps_run, (0, 0));
         for t in (0..steps_run).rev() {
             for e in 0..n_ep {
                 let base = (e * t_max + t) * j_slots;
-                togo[e] += self.rewards[base..base + j_slots].iter().sum::<f32>();
+                self.togo[e] += self.rewards[base..base + j_slots].iter().sum::<f32>();
             }
             let rec = &self.recs[t];
             let n_cols = rec.col_end - rec.col_start;
-            let bvals = g.value(rec.baseline).as_slice().to_vec();
+            self.bvals.clear();
+            self.bvals
+                .extend_from_slice(g.value(rec.baseline).as_slice());
             self.weights.clear();
             self.targets_f.clear();
             self.wb.clear();
@@ -471,9 +500,9 @@ impl Shard {
                 let col = rec.col_start + c;
                 let alive = self.col_alive[col];
                 let e = self.col_ep[col] as usize;
-                let r = togo[e] * team_scale;
+                let r = self.togo[e] * team_scale;
                 let b = match plan.baseline {
-                    BaselineConfig::Learned => bvals[c],
+                    BaselineConfig::Learned => self.bvals[c],
                     BaselineConfig::MovingAverage { .. } => plan.ma_baseline,
                 };
                 if alive {
@@ -490,29 +519,32 @@ impl Shard {
             if plan.eval {
                 continue;
             }
-            let n_heads = rec.log_probs.len();
-            let mut nodes = Vec::new();
-            for (h, &lp) in rec.log_probs.iter().enumerate() {
+            let n_heads = rec.n_heads;
+            let start_nodes = self.loss_nodes.len();
+            for h in 0..rec.n_heads {
+                let lp = self.rec_vars[rec.lp_start + h];
                 self.targets.clear();
                 self.targets
                     .extend((0..n_cols).map(|c| self.col_act[(rec.col_start + c) * n_heads + h]));
                 let chosen = g.gather(lp, &self.targets);
-                nodes.push(g.weighted_sum(chosen, &self.weights));
+                self.loss_nodes.push(g.weighted_sum(chosen, &self.weights));
             }
-            for (k, &wlp) in rec.words.iter().enumerate() {
+            for k in 0..rec.n_words {
+                let wlp = self.rec_vars[rec.lp_start + rec.n_heads + k];
                 let s = rec.word_start + k * n_cols;
                 let chosen = g.gather(wlp, &self.col_words[s..s + n_cols]);
-                nodes.push(g.weighted_sum(chosen, &self.weights));
+                self.loss_nodes.push(g.weighted_sum(chosen, &self.weights));
             }
             if plan.baseline == BaselineConfig::Learned {
-                nodes.push(g.sq_err(rec.baseline, &self.targets_f, &self.wb));
+                self.loss_nodes
+                    .push(g.sq_err(rec.baseline, &self.targets_f, &self.wb));
             }
-            step_loss_nodes[t] = nodes;
+            self.loss_ranges[t] = (start_nodes, self.loss_nodes.len());
         }
         if plan.eval {
             return stats;
         }
-        for n in step_loss_nodes.iter().flatten() {
+        for n in &self.loss_nodes {
             stats.loss += g.value(*n)[(0, 0)] as f64;
         }
         match plan.bptt {
@@ -522,18 +554,18 @@ impl Shard {
                 let mut end = steps_run;
                 while end > 0 {
                     let start = end.saturating_sub(chunk);
-                    seeds_v.clear();
-                    seeds_v.extend(step_loss_nodes[start..end].iter().flatten().copied());
+                    self.seeds.clear();
+                    for t in start..end {
+                        let (a, b) = self.loss_ranges[t];
+                        self.seeds.extend_from_slice(&self.loss_nodes[a..b]);
+                    }
                     let lowest_step = end.saturating_sub(window);
                     let lowest = self.recs[lowest_step].mark;
-                    g.backward_from(&seeds_v, lowest);
+                    g.backward_from(&self.seeds, lowest);
                     end = start;
                 }
             }
-            _ => {
-                seeds_v.extend(step_loss_nodes.iter().flatten().copied());
-                g.backward_from(&seeds_v, 0);
-            }
+            _ => g.backward_from(&self.loss_nodes, 0),
         }
         stats
     }
@@ -546,6 +578,7 @@ fn supervised_loss(
     g: &mut crate::nn::Graph<'_>,
     envs: &[Box<dyn Env>],
     rec: &StepRec,
+    rec_vars: &[Var],
     targets: &mut Vec<u32>,
     weights: &mut Vec<f32>,
     plan: &UpdatePlan,
@@ -568,7 +601,7 @@ fn supervised_loss(
         "supervised training needs every slot alive"
     );
     let total_agents = (plan.total_episodes * j_slots) as f32;
-    let chosen = g.gather(rec.log_probs[0], targets);
+    let chosen = g.gather(rec_vars[rec.lp_start], targets);
     stats.xent = -g.value(chosen).iter().map(|&v| v as f64).sum::<f64>();
     if plan.eval {
         return stats;
