@@ -277,6 +277,33 @@ impl Controller {
         g.reshape(th, rows, n)
     }
 
+    /// What an agent hears from the others, as a term of its pre-activation (None for models
+    /// without continuous communication). CommNet: the mean over its neighbours in `b.graph` of
+    /// the message C h + b_C, formed on the sender side (MLP/RNN: the bias vanishes without
+    /// neighbours), or for LSTM C mean(h) + b_C formed after the mean (the bias is always
+    /// there), notes 3.2. Fully-connected: T applied to the episode's concatenated state.
+    fn hear(
+        &self,
+        g: &mut Graph,
+        m: &HopParams,
+        h: Var,
+        b: &StepBatch,
+        messages: &mut Vec<Var>,
+    ) -> Option<Var> {
+        if let Some((c, cb)) = m.c {
+            let (c, cb) = (g.param(c), g.param(cb));
+            if self.spec.cfg.module == ModuleKind::Lstm {
+                messages.push(h);
+                let heard = g.comm(h, b.graph);
+                return Some(g.linear(heard, c, Some(cb)));
+            }
+            let msg = g.linear(h, c, Some(cb));
+            messages.push(msg);
+            return Some(g.comm(msg, b.graph));
+        }
+        m.t.map(|t| self.full_t(g, t, h, b.episodes))
+    }
+
     /// Bag of the distinct words heard by each receiver (the OR of Eq. 5).
     fn heard_words(graph: &CommGraph, words: &[u32], offsets: &mut Vec<u32>, idx: &mut Vec<u32>) {
         offsets.clear();
@@ -374,16 +401,8 @@ impl Controller {
                             let w = g.param(w);
                             let wh = g.linear(h, w, Some(wb));
                             let mut pre = g.add(ex, wh);
-                            if let Some((c, cb)) = m.c {
-                                let (c, cb) = (g.param(c), g.param(cb));
-                                let msg = g.linear(h, c, Some(cb));
-                                messages.push(msg);
-                                let heard = g.comm(msg, b.graph);
+                            if let Some(heard) = self.hear(g, m, h, b, &mut messages) {
                                 pre = g.add(pre, heard);
-                            }
-                            if let Some(t) = m.t {
-                                let th = self.full_t(g, t, h, b.episodes);
-                                pre = g.add(pre, th);
                             }
                             if let Some(prev) = words.last() {
                                 let prev: &WordChoice = prev;
@@ -411,25 +430,8 @@ impl Controller {
                 let (w, wb) = (g.param(w), g.param(wb));
                 let wh = g.linear(h_prev, w, Some(wb));
                 let mut pre = g.add(ex, wh);
-                if let Some((c, cb)) = m.c {
-                    let (c, cb) = (g.param(c), g.param(cb));
-                    if lstm {
-                        // Receiver side: agents send raw h; C4 and its bias apply after the mean,
-                        // so the bias is present even without neighbours (notes 3.2).
-                        messages.push(h_prev);
-                        let heard = g.comm(h_prev, b.graph);
-                        let ch = g.linear(heard, c, Some(cb));
-                        pre = g.add(pre, ch);
-                    } else {
-                        let msg = g.linear(h_prev, c, Some(cb));
-                        messages.push(msg);
-                        let heard = g.comm(msg, b.graph);
-                        pre = g.add(pre, heard);
-                    }
-                }
-                if let Some(t) = m.t {
-                    let th = self.full_t(g, t, h_prev, b.episodes);
-                    pre = g.add(pre, th);
+                if let Some(heard) = self.hear(g, m, h_prev, b, &mut messages) {
+                    pre = g.add(pre, heard);
                 }
                 if let Some(pw) = prev_words {
                     let heard = self.talk_term(g, b.graph, pw, scratch);

@@ -239,55 +239,51 @@ pub fn render_curves(f: &mut Frame, area: Rect, metrics: &[crate::train::EpochMe
             ),
         a,
     );
-    let rb = bounds(&reward);
-    f.render_widget(
-        Chart::new(vec![
-            Dataset::default()
-                .marker(Marker::Braille)
-                .graph_type(GraphType::Line)
-                .style(Style::new().fg(Color::Cyan))
-                .data(&reward),
-        ])
-        .block(Block::default().borders(Borders::ALL).title(format!(
-            " reward per episode {} ",
-            last.map(|m| format!("{:.3}", m.reward)).unwrap_or_default()
-        )))
-        .x_axis(x_axis())
+    let reward_title = format!(
+        " reward per episode {} ",
+        last.map(|m| format!("{:.3}", m.reward)).unwrap_or_default()
+    );
+    single_series(f, b, reward_title, &reward, Color::Cyan, 2, n);
+    let bl_title = format!(
+        " baseline loss {} ",
+        last.map(|m| format!("{:.4}", m.baseline_loss))
+            .unwrap_or_default()
+    );
+    single_series(f, c, bl_title, &bl, Color::Magenta, 3, n);
+}
+
+/// One series over epochs 1..n, with its own y range and `digits` decimals on the y labels.
+fn single_series(
+    f: &mut Frame,
+    area: Rect,
+    title: String,
+    data: &[(f64, f64)],
+    color: Color,
+    digits: usize,
+    n: f64,
+) {
+    let yb = bounds(data);
+    let ds = Dataset::default()
+        .marker(Marker::Braille)
+        .graph_type(GraphType::Line)
+        .style(Style::new().fg(color))
+        .data(data);
+    let chart = Chart::new(vec![ds])
+        .block(Block::default().borders(Borders::ALL).title(title))
+        .x_axis(
+            Axis::default()
+                .bounds([1.0, n])
+                .labels(vec![Line::raw("1"), Line::raw(format!("{}", n as usize))])
+                .style(theme::DIM),
+        )
         .y_axis(
             Axis::default()
-                .bounds(rb)
+                .bounds(yb)
                 .labels(vec![
-                    Line::raw(format!("{:.2}", rb[0])),
-                    Line::raw(format!("{:.2}", rb[1])),
+                    Line::raw(format!("{:.*}", digits, yb[0])),
+                    Line::raw(format!("{:.*}", digits, yb[1])),
                 ])
                 .style(theme::DIM),
-        ),
-        b,
-    );
-    let bb = bounds(&bl);
-    f.render_widget(
-        Chart::new(vec![
-            Dataset::default()
-                .marker(Marker::Braille)
-                .graph_type(GraphType::Line)
-                .style(Style::new().fg(Color::Magenta))
-                .data(&bl),
-        ])
-        .block(Block::default().borders(Borders::ALL).title(format!(
-                " baseline loss {} ",
-                last.map(|m| format!("{:.4}", m.baseline_loss))
-                    .unwrap_or_default()
-            )))
-        .x_axis(x_axis())
-        .y_axis(
-            Axis::default()
-                .bounds(bb)
-                .labels(vec![
-                    Line::raw(format!("{:.3}", bb[0])),
-                    Line::raw(format!("{:.3}", bb[1])),
-                ])
-                .style(theme::DIM),
-        ),
-        c,
-    );
+        );
+    f.render_widget(chart, area);
 }
