@@ -10,6 +10,9 @@ use crate::train::Trainer;
 
 pub struct Player {
     pub trainer: Trainer,
+    /// An environment of the task, kept for its drawing geometry (vision, cell origins, action
+    /// names) so rendering never builds one.
+    pub probe: Box<dyn crate::envs::Env>,
     /// Where the policy came from (run id and epoch, or "untrained").
     pub source: String,
     pub seed: u64,
@@ -26,8 +29,10 @@ impl Player {
     pub fn new(trainer: Trainer, source: String, seed: u64) -> Player {
         let hardness = 1.0;
         let record = Self::play(&trainer, seed, hardness, &[]);
+        let probe = crate::train::trainer::make_env(&trainer.cfg.task);
         Player {
             trainer,
+            probe,
             source,
             seed,
             hardness,

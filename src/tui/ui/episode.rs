@@ -28,7 +28,7 @@ pub fn render(app: &App, f: &mut Frame, area: Rect) {
     let [left, right] =
         Layout::horizontal([Constraint::Length(gw), Constraint::Min(40)]).areas(area);
     // Selected agent: outline its vision window and the agents it hears.
-    let env = crate::train::trainer::make_env(&p.trainer.cfg.task);
+    let env = &p.probe;
     let sel = fr.agents.get(p.selected);
     let mut outline = Vec::new();
     let mut heard = Vec::new();

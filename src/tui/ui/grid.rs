@@ -1,7 +1,7 @@
 //! Drawing an environment's [`TextGrid`]: the one task-rendering path every view uses.
 
 use crate::analysis::record::Frame as EpFrame;
-use crate::envs::render::{CellStyle, TextGrid};
+use crate::envs::render::TextGrid;
 use crate::tui::theme;
 use ratatui::style::{Color, Style};
 use ratatui::text::{Line, Span};
@@ -61,11 +61,7 @@ pub fn window(
     v
 }
 
-/// Whether a frame shows a collision (for flashing).
+/// Whether a frame shows a collision (for flashing): its style codes hold an `x`.
 pub fn has_collision(f: &EpFrame) -> bool {
     f.styles.iter().any(|s| s.contains('x'))
-        || f.text_grid()
-            .cells
-            .iter()
-            .any(|c| c.style == CellStyle::Collision)
 }
