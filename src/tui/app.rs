@@ -54,6 +54,10 @@ pub struct App {
     pub confirm_delete: bool,
     pub compare: bool,
     pub fps: f64,
+    /// Selected alive agent of the live episode (train view), and the task's drawing geometry.
+    pub train_sel: usize,
+    pub probe: Option<Box<dyn crate::envs::Env>>,
+    probe_task: Option<crate::train::TaskConfig>,
 }
 
 impl App {
@@ -78,6 +82,9 @@ impl App {
             confirm_delete: false,
             compare: false,
             fps: 0.0,
+            train_sel: 0,
+            probe: None,
+            probe_task: None,
         };
         app.refresh_runs();
         match open {
@@ -121,6 +128,10 @@ impl App {
                 }
                 if let Some(m) = &s.message {
                     self.message = Some(m.clone());
+                }
+                if s.task.is_some() && s.task != self.probe_task {
+                    self.probe = s.task.as_ref().map(crate::train::trainer::make_env);
+                    self.probe_task = s.task.clone();
                 }
                 self.snapshot = Some(s);
             }
@@ -277,6 +288,8 @@ impl App {
                 self.anim_speed = (self.anim_speed + 1).min(8)
             }
             KeyCode::Char('-') => self.anim_speed = self.anim_speed.saturating_sub(1).max(1),
+            KeyCode::Down | KeyCode::Char('j') => self.train_sel = self.train_sel.saturating_add(1),
+            KeyCode::Up | KeyCode::Char('k') => self.train_sel = self.train_sel.saturating_sub(1),
             _ => {}
         }
     }

@@ -110,18 +110,32 @@ pub fn render(app: &App, f: &mut Frame, area: Rect) {
             let k = app.anim_frame.min(ep.frames.len() - 1);
             let fr = &ep.frames[k];
             let flash = app.tick % 4 < 2 && grid::has_collision(fr);
-            let mut lines = grid::lines(&fr.text_grid(), flash, &[], &[]);
-            let alive = fr.agents.iter().filter(|a| a.alive).count();
+            // The selected car (up/down) gets its vision window outlined.
+            let alive: Vec<_> = fr.agents.iter().filter(|a| a.alive).collect();
+            let mut outline = Vec::new();
+            let mut who = String::new();
+            if let (Some(env), false) = (&app.probe, alive.is_empty()) {
+                let a = alive[app.train_sel % alive.len()];
+                if let Some(pos) = a.pos {
+                    outline = grid::window(|c| env.grid_origin(c), pos, env.vision().unwrap_or(0));
+                }
+                who = format!("selected: slot {} {}", a.slot, a.label);
+            }
+            let mut lines = grid::lines(&fr.text_grid(), flash, &outline, &[]);
             lines.push(Line::raw(""));
             lines.push(Line::styled(
                 format!(
-                    "step {}/{}  agents {alive}  speed x{}",
+                    "step {}/{}  agents {}  speed x{}",
                     fr.t,
                     ep.frames.len() - 1,
+                    alive.len(),
                     app.anim_speed
                 ),
                 theme::DIM,
             ));
+            if !who.is_empty() {
+                lines.push(Line::styled(who, theme::WARN));
+            }
             lines.push(Line::styled(
                 if ep.success {
                     "episode: success".to_string()
