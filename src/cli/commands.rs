@@ -72,10 +72,10 @@ pub fn train(dir: &Path, a: &TrainArgs) -> Result<()> {
         &stop,
         |m, _| {
             println!(
-                "epoch {:>4}/{epochs}  score {:.3} (paper {:.3})  success {:.3}  reward {:>8.3}  base.loss {:.4}{}  {:.0} ep/s  {:.0} agent-steps/s  {:.1}s",
+                "epoch {:>4}/{epochs}  score {:.3}{}  success {:.3}  reward {:>8.3}  base.loss {:.4}{}  {:.0} ep/s  {:.0} agent-steps/s  {:.1}s",
                 m.epoch,
                 m.score,
-                m.paper_score,
+                if (m.paper_score - m.score).abs() > 1e-12 { format!(" (paper {:.3})", m.paper_score) } else { String::new() },
                 m.success,
                 m.reward,
                 m.baseline_loss,
