@@ -77,6 +77,7 @@ fn shard_input(episodes: usize) -> ShardInput {
 }
 
 fn fwd_bwd(model: &Controller, tape: &mut Tape, scratch: &mut Scratch, s: &ShardInput) {
+    commnet::nn::tensor::flush_denormals();
     tape.zero_param_grads();
     let mut g = tape.graph(&model.params);
     let b = StepBatch {

@@ -201,6 +201,7 @@ impl Shard {
         plan: &UpdatePlan,
         observer: &mut dyn FnMut(StepView<'_, '_>),
     ) -> ShardStats {
+        crate::nn::tensor::flush_denormals();
         let n_ep = self.envs.len();
         if n_ep == 0 {
             return ShardStats::default();
