@@ -147,25 +147,36 @@ fn a_crash_between_metrics_and_checkpoint_is_replayed() {
     let never = AtomicBool::new(false);
     s.train(&never, |_, _| {}, |_, _, _| {}).unwrap();
     let reference = metrics(&s.run);
+    // Same configuration (the lr schedule depends on train.epochs), stopped after epoch 2.
     let mut cfg = tiny("supervised", 2);
-    cfg.train.epochs = 2;
     cfg.name = "crashy".into();
     let mut c = Session::create(dir.path(), cfg, 1).unwrap();
-    c.train(&never, |_, _| {}, |_, _, _| {}).unwrap();
+    let stop = AtomicBool::new(false);
+    let out = c
+        .train(
+            &stop,
+            |m, _| {
+                if m.epoch == 2 {
+                    stop.store(true, Ordering::SeqCst)
+                }
+            },
+            |_, _, _| {},
+        )
+        .unwrap();
+    assert_eq!(out, TrainOutcome::Stopped);
+    assert_eq!(c.trainer.epoch, 2);
     // Append a bogus "epoch 3" line as if the process died before the checkpoint.
     c.run
         .append_metric(&serde_json::json!({"epoch": 3, "bogus": true}))
         .unwrap();
     let id = c.run.id().to_string();
     drop(c);
-    // The run's config says 2 epochs; widen it to 4 by editing the saved config, as a user would.
     let mut r = Session::resume(dir.path(), &id, 1).unwrap();
     assert_eq!(
         r.run.read_metrics::<serde_json::Value>().unwrap().len(),
         2,
         "the orphan line is dropped"
     );
-    r.trainer.cfg.train.epochs = 4;
     r.train(&never, |_, _| {}, |_, _, _| {}).unwrap();
     assert_eq!(metrics(&r.run), reference);
 }
