@@ -94,14 +94,111 @@ fn fwd_bwd(model: &Controller, tape: &mut Tape, scratch: &mut Scratch, s: &Shard
     g.backward_from(&[pg, bl], 0);
 }
 
+/// The notes' benchmark network (rust-stack-notes 2.1) written on the tape:
+/// h0 = tanh(E x + b), then K = 2 times h = tanh(H_k h + C_k mean_others(h) + b_k), a 2-action
+/// head and a value head, REINFORCE-style loss. Dense 100-d input, like the hand-fused code.
+struct NotesNet {
+    params: commnet::nn::Params,
+    x: Mat,
+}
+
+impl NotesNet {
+    fn new(n: usize) -> NotesNet {
+        let mut rng = SmallRng::seed_from_u64(3);
+        let mut p = commnet::nn::Params::new();
+        p.add_normal("e", D, INPUT, 0.1, &mut rng);
+        p.add_normal("be", D, 1, 0.1, &mut rng);
+        for k in 0..2 {
+            p.add_normal(&format!("h{k}"), D, D, 0.1, &mut rng);
+            p.add_normal(&format!("c{k}"), D, D, 0.1, &mut rng);
+            p.add_normal(&format!("b{k}"), D, 1, 0.1, &mut rng);
+        }
+        p.add_normal("wa", 2, D, 0.1, &mut rng);
+        p.add_normal("ba", 2, 1, 0.1, &mut rng);
+        p.add_normal("wv", 1, D, 0.1, &mut rng);
+        p.add_normal("bv", 1, 1, 0.1, &mut rng);
+        NotesNet {
+            params: p,
+            x: Mat::from_fn(INPUT, n, |i, j| ((i * 7 + j * 13) % 11) as f32 * 0.1 - 0.5),
+        }
+    }
+
+    fn fwd_bwd(&self, tape: &mut Tape, s: &ShardInput) {
+        use commnet::nn::ParamId;
+        commnet::nn::tensor::flush_denormals();
+        tape.zero_param_grads();
+        let mut g = tape.graph(&self.params);
+        let x = g.input(&self.x);
+        let (e, be) = (g.param(ParamId(0)), g.param(ParamId(1)));
+        let pre = g.linear(x, e, Some(be));
+        let mut h = g.tanh(pre);
+        for k in 0..2 {
+            let (hw, cw, b) = (
+                g.param(ParamId(2 + 3 * k)),
+                g.param(ParamId(3 + 3 * k)),
+                g.param(ParamId(4 + 3 * k)),
+            );
+            let c = g.comm(h, &s.graph);
+            let hh = g.linear(h, hw, Some(b));
+            let cc = g.linear(c, cw, None);
+            let pre = g.add(hh, cc);
+            h = g.tanh(pre);
+        }
+        let (wa, ba, wv, bv) = (
+            g.param(ParamId(8)),
+            g.param(ParamId(9)),
+            g.param(ParamId(10)),
+            g.param(ParamId(11)),
+        );
+        let logits = g.linear(h, wa, Some(ba));
+        let lp = g.log_softmax(logits);
+        let chosen = g.gather(lp, &s.actions);
+        let pg = g.weighted_sum(chosen, &s.adv);
+        let v = g.linear(h, wv, Some(bv));
+        let bl = g.sq_err(v, &s.ret, &s.wb);
+        g.backward_from(&[pg, bl], 0);
+    }
+}
+
 pub fn run(a: &BenchArgs) -> Result<()> {
     let budget = if a.quick {
         Duration::from_millis(300)
     } else {
         Duration::from_secs(2)
     };
+    let reference = [4.25f64, 2.27];
     println!(
-        "== model forward+backward: CommNet-MLP, {B} episodes x {J} agents, hidden {D}, input {INPUT}, K = 2 (3 passes)"
+        "== autodiff forward+backward of the notes' network (dense input {INPUT}, hidden {D}, K = 2, {B} episodes x {J} agents)"
+    );
+    for (ti, &threads) in [1usize, 2].iter().enumerate() {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()?;
+        let inputs: Vec<ShardInput> = (0..threads).map(|_| shard_input(B / threads)).collect();
+        let nets: Vec<NotesNet> = (0..threads)
+            .map(|_| NotesNet::new(B / threads * J))
+            .collect();
+        let mut tapes: Vec<Tape> = (0..threads).map(|_| Tape::new()).collect();
+        let t = median_time(budget, || {
+            pool.install(|| {
+                tapes
+                    .par_iter_mut()
+                    .zip(inputs.par_iter())
+                    .zip(nets.par_iter())
+                    .for_each(|((tape, inp), net)| net.fwd_bwd(tape, inp))
+            })
+        });
+        let ms = t.as_secs_f64() * 1e3;
+        println!(
+            "  {threads} thread{}: {ms:6.2} ms/step  {:>10.0} agent-rows/s  ({:.2}x the hand-fused {:.2} ms of the notes; target <= 1.5x)",
+            if threads == 1 { " " } else { "s" },
+            (B * J) as f64 / t.as_secs_f64(),
+            ms / reference[ti],
+            reference[ti]
+        );
+    }
+    println!(
+        "== our Controller (CommNet-MLP, 3 passes), same shapes, the input as an embedding bag of all 100 words per agent"
     );
     let cfg = ModelConfig {
         hidden: D,
@@ -114,8 +211,7 @@ pub fn run(a: &BenchArgs) -> Result<()> {
         n_slots: J,
     };
     let model = Controller::new(cfg.validate(&task)?, &mut SmallRng::seed_from_u64(1));
-    let reference = [4.25f64, 2.27];
-    for (ti, &threads) in [1usize, 2].iter().enumerate() {
+    for &threads in &[1usize, 2] {
         let pool = rayon::ThreadPoolBuilder::new()
             .num_threads(threads)
             .build()?;
@@ -127,16 +223,14 @@ pub fn run(a: &BenchArgs) -> Result<()> {
             pool.install(|| {
                 work.par_iter_mut()
                     .zip(inputs.par_iter())
-                    .for_each(|((tape, sc), inp)| fwd_bwd(&model, tape, sc, inp));
+                    .for_each(|((tape, sc), inp)| fwd_bwd(&model, tape, sc, inp))
             })
         });
-        let ms = t.as_secs_f64() * 1e3;
         println!(
-            "  {threads} thread{}: {ms:6.2} ms/step  {:>10.0} agent-rows/s  ({:.2}x the hand-fused {:.2} ms; target <= 1.5x)",
+            "  {threads} thread{}: {:6.2} ms/step  {:>10.0} agent-rows/s",
             if threads == 1 { " " } else { "s" },
-            (B * J) as f64 / t.as_secs_f64(),
-            ms / reference[ti],
-            reference[ti]
+            t.as_secs_f64() * 1e3,
+            (B * J) as f64 / t.as_secs_f64()
         );
     }
     println!("== plain matmul on the same shapes (1 thread)");
