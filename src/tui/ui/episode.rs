@@ -156,7 +156,7 @@ pub fn render(app: &App, f: &mut Frame, area: Rect) {
         Constraint::Length(4),
         Constraint::Length(10),
         Constraint::Length(6),
-        Constraint::Length(16),
+        Constraint::Length((5 * names.len() as u16).clamp(10, 40)),
         Constraint::Length(6),
         Constraint::Length(7),
         Constraint::Length(6),
