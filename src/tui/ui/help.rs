@@ -19,6 +19,9 @@ pub fn render(f: &mut Frame, area: Rect) {
         Line::styled("  Train", theme::TAB_ACTIVE),
         Line::raw("  t / space     start, pause or resume training   s  save a checkpoint now"),
         Line::raw("  + / -         animation speed of the live episode"),
+        Line::raw(
+            "  ↑ / ↓         select a car of the live episode: its vision window is outlined",
+        ),
         Line::raw(""),
         Line::styled("  Episode (step through by hand)", theme::TAB_ACTIVE),
         Line::raw(

@@ -78,6 +78,7 @@ fn key_bar(app: &App) -> Paragraph<'static> {
         Tab::Train => &[
             ("t", "start/pause"),
             ("s", "save"),
+            ("↑/↓", "car"),
             ("+/-", "speed"),
             ("Tab", "view"),
             ("?", "help"),
