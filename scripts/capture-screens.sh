@@ -1,0 +1,33 @@
+#!/usr/bin/env bash
+# Capture screens of the real binary in tmux (120x36) for the closing note.
+set -u
+B=/work/main/target/release/commnet
+OUT=/work/main/docs/screens
+cap() { tmux capture-pane -t w -p > "$OUT/$1.txt"; }
+start() { tmux kill-server 2>/dev/null; tmux new-session -d -s w -x 120 -y 36 "$1; sleep 600"; sleep "${2:-3}"; }
+keys() { tmux send-keys -t w "$@"; sleep 1; }
+rm -rf /tmp/tuicap && mkdir -p /tmp/tuicap
+cd /tmp/tuicap
+# Traffic: train view while training, episode view (untrained policy, take the wheel), runs view.
+start "$B --dir /tmp/tuicap tui --threads 2" 3
+cap traffic-train-ready
+keys t; sleep 20; cap traffic-train-running
+keys Down Down; sleep 1; cap traffic-train-selected-car
+keys 2; keys Right Right Right Right Right Right Right Right; keys Down; cap traffic-episode
+keys b; cap traffic-episode-take-the-wheel
+keys 3; cap traffic-runs
+keys '?'; cap help; keys x
+keys q; sleep 3
+# Levers: a trained run in the episode view, then its train view; a new run training.
+start "$B --dir /work/results_runs tui levers-commnet-supervised-s1 --threads 1" 4
+cap levers-episode-trained
+keys Right; cap levers-episode-trained-after-pull
+keys 1; cap levers-train-finished-run
+keys q; sleep 2
+start "$B --dir /tmp/tuicap tui --preset levers-commnet-reinforce --threads 2" 3
+keys t; sleep 25; cap levers-train-running
+keys q; sleep 3
+# Too small.
+tmux kill-server 2>/dev/null; tmux new-session -d -s w -x 70 -y 20 "$B --dir /tmp/tuicap tui; sleep 60"; sleep 3; cap too-small
+tmux kill-server 2>/dev/null
+ls -la "$OUT"
