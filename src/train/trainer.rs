@@ -91,6 +91,15 @@ pub fn wilson95(k: usize, n: usize) -> (f64, f64) {
     ((c - h).max(0.0), (c + h).min(1.0))
 }
 
+/// Index, in the update, of each shard's first episode (the episodes' seeds derive from it).
+fn first_episodes(shards: &[Shard]) -> impl Iterator<Item = usize> + '_ {
+    shards.iter().scan(0, |acc, s| {
+        let first = *acc;
+        *acc += s.envs.len();
+        Some(first)
+    })
+}
+
 /// Build one environment of the configured task.
 pub fn make_env(task: &TaskConfig) -> Box<dyn Env> {
     match task {
@@ -295,13 +304,9 @@ impl Trainer {
 
     /// One update: roll out B episodes across the shards, sum their gradients, clip, step.
     pub fn update_once(&mut self) -> Result<ShardStats, TrainError> {
-        let mut firsts = Vec::with_capacity(self.shards.len());
-        let mut acc = 0;
-        for s in &self.shards {
-            firsts.push(acc);
-            acc += s.envs.len();
-        }
-        let plans: Vec<UpdatePlan> = firsts.iter().map(|&f| self.plan(f, false)).collect();
+        let plans: Vec<UpdatePlan> = first_episodes(&self.shards)
+            .map(|f| self.plan(f, false))
+            .collect();
         let model = &self.model;
         let shards = &mut self.shards;
         let stats: Vec<ShardStats> = self.pool.install(|| {
@@ -438,13 +443,9 @@ impl Trainer {
                 e.set_curriculum(hardness);
             }
         }
-        let mut firsts = Vec::new();
-        let mut acc = 0;
-        for s in &shards {
-            firsts.push(acc);
-            acc += s.envs.len();
-        }
-        let mut plans: Vec<UpdatePlan> = firsts.iter().map(|&f| self.plan(f, true)).collect();
+        let mut plans: Vec<UpdatePlan> = first_episodes(&shards)
+            .map(|f| self.plan(f, true))
+            .collect();
         for p in &mut plans {
             p.update = eval_seed;
             p.total_episodes = episodes;
