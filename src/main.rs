@@ -16,5 +16,6 @@ fn main() -> anyhow::Result<()> {
         Some(Command::Presets) => cli::commands::list_presets(),
         Some(Command::Bench(a)) => cli::bench::run(a),
         Some(Command::Play(a)) => cli::commands::play(&cli.dir, a),
+        Some(Command::Analyze(a)) => cli::commands::analyze(&cli.dir, a),
     }
 }

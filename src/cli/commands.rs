@@ -1,6 +1,6 @@
-//! The headless commands: train, eval, runs, presets.
+//! The headless commands: train, eval, runs, presets, play, analyze.
 
-use super::{EvalArgs, PlayArgs, TrainArgs, TuiArgs, threads};
+use super::{AnalyzeArgs, EvalArgs, PlayArgs, TrainArgs, TuiArgs, threads};
 use anyhow::{Context, Result, bail};
 use commnet::runs::list_runs;
 use commnet::session::{Session, TrainOutcome};
@@ -289,5 +289,49 @@ pub fn tui(dir: &Path, a: &TuiArgs) -> Result<()> {
     let app =
         commnet::tui::app::App::new(dir.to_path_buf(), threads(a.threads), cfg, a.run.clone());
     commnet::tui::run(app).context("terminal error")?;
+    Ok(())
+}
+
+pub fn analyze(dir: &Path, a: &AnalyzeArgs) -> Result<()> {
+    use commnet::analysis::{AnalysisFile, AnalyzeOptions, analysis_path, analyze, plots, summary};
+    use commnet::runs::RunDir;
+    if a.episodes == Some(0) {
+        bail!("--episodes must be at least 1");
+    }
+    let run = RunDir::resolve(dir, &a.run).with_context(|| format!("cannot open run `{}`", a.run))?;
+    let path = analysis_path(run.path());
+    let file = if a.show {
+        AnalysisFile::load(&path).context("cannot read the saved analysis")?
+    } else {
+        let t = threads(a.threads);
+        let s = Session::open(dir, &a.run, t).with_context(|| format!("cannot open run `{}`", a.run))?;
+        let opts = AnalyzeOptions {
+            episodes: a.episodes,
+            agents: a.agents,
+            clusters: a.clusters,
+            hop: a.hop,
+            probe_episodes: a.probe_episodes,
+            eval_seed: a.seed,
+            threads: t,
+            ..AnalyzeOptions::default()
+        };
+        let t0 = Instant::now();
+        let file = analyze(&s.trainer, s.run.id(), &opts)?;
+        let out_dir = path.parent().context("analysis path has a folder")?;
+        let saved = file.save(out_dir)?;
+        println!(
+            "analysed in {:.1} s; saved {} (and CSV tables beside it)",
+            t0.elapsed().as_secs_f64(),
+            saved.display()
+        );
+        file
+    };
+    print!("{}", summary::summary(&file));
+    if let Some(pdir) = &a.plots {
+        let written = plots::write_plots(&file, pdir).map_err(anyhow::Error::msg)?;
+        for p in written {
+            println!("wrote {}", p.display());
+        }
+    }
     Ok(())
 }

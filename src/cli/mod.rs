@@ -37,6 +37,41 @@ pub enum Command {
     Bench(BenchArgs),
     /// Play episodes with a saved run's policy: print them, or record them to a file.
     Play(PlayArgs),
+    /// Interpretation analysis of a saved run: PCA and clusters of communication vectors and
+    /// hidden states, the two-car probe, per-cell maps (traffic), the ID ordering (levers).
+    Analyze(AnalyzeArgs),
+}
+
+#[derive(clap::Args, Debug)]
+pub struct AnalyzeArgs {
+    /// Run id under --dir, or a path to a run folder.
+    pub run: String,
+    /// Episodes to play (default: 100 traffic episodes, 500 lever games).
+    #[arg(long)]
+    pub episodes: Option<usize>,
+    /// Cars N_max in the main traffic study (default: the run's own).
+    #[arg(long)]
+    pub agents: Option<usize>,
+    /// Number of k-means clusters of the communication vectors, or `auto` (best silhouette, 2..=8).
+    #[arg(long, default_value = "auto")]
+    pub clusters: commnet::analysis::cluster::ClusterChoice,
+    /// Which message to analyse, 0-based (default: the last hop that sends one).
+    #[arg(long)]
+    pub hop: Option<usize>,
+    /// Episodes of the two-car probe (0 skips it).
+    #[arg(long, default_value_t = 200)]
+    pub probe_episodes: usize,
+    /// Evaluation seed stream of the played episodes.
+    #[arg(long, default_value_t = 7)]
+    pub seed: u64,
+    /// Also write the figures (SVG, named after the paper's) into this folder.
+    #[arg(long, value_name = "DIR")]
+    pub plots: Option<PathBuf>,
+    /// Print the run's saved analysis (and write --plots from it) without recomputing.
+    #[arg(long)]
+    pub show: bool,
+    #[arg(long)]
+    pub threads: Option<usize>,
 }
 
 #[derive(clap::Args, Debug)]

@@ -228,6 +228,39 @@ impl Controller {
         self.spec.cfg.hidden
     }
 
+    /// The communication vector c~ = C h that message `index` of [`StepOutput::messages`]
+    /// contributes to the other agents (paper Section 4.3.1: c~^{i+1}_j = C^{i+1} h^i_j), without
+    /// the bias, which every sender adds alike and would hide silence from a norm.
+    /// Message `index` of the linear-cell MLP is sent by hop `index + 1` (hop 0 sends nothing);
+    /// the recurrent modules send one per step. The linear cell and the RNN record C h + b_C, so
+    /// the bias is taken off; the LSTM records the raw h (C sits on the receiver side there), so
+    /// C is applied; the lever code's deep cell averages the raw h, so c~ = h.
+    /// `None` when the model sends no such message.
+    pub fn communication_vector(&self, index: usize, message: &[f32]) -> Option<Vec<f32>> {
+        let cfg = &self.spec.cfg;
+        if cfg.module == ModuleKind::Mlp && matches!(cfg.mlp_cell, MlpCell::Deep { .. }) {
+            return (cfg.kind == ModelKind::CommNet).then(|| message.to_vec());
+        }
+        let hop = if cfg.module == ModuleKind::Mlp {
+            index + 1
+        } else {
+            0
+        };
+        let (c, cb) = self.module(hop).c?;
+        let (c, cb) = (self.params.get(c), self.params.get(cb));
+        if cfg.module == ModuleKind::Lstm {
+            if message.len() != c.ncols() {
+                return None;
+            }
+            let h = Mat::from_column_slice(message.len(), 1, message);
+            return Some((c * h).as_slice().to_vec());
+        }
+        if message.len() != cb.nrows() {
+            return None;
+        }
+        Some(message.iter().zip(cb.as_slice()).map(|(m, b)| m - b).collect())
+    }
+
     fn act(&self, g: &mut Graph, x: Var) -> Var {
         match self.spec.cfg.nonlin {
             Nonlin::Tanh => g.tanh(x),

@@ -1,6 +1,7 @@
 //! The application state and its key handling. Rendering is in [`super::ui`], a pure function
 //! of this state.
 
+use super::analysis_view::AnalysisView;
 use super::player::Player;
 use super::worker::{Control, Snapshot, Source, Worker, WorkerState};
 use crate::runs::{RunDir, RunListing, list_runs};
@@ -14,15 +15,17 @@ pub enum Tab {
     Train,
     Episode,
     Runs,
+    Analysis,
 }
 
 impl Tab {
-    pub const ALL: [Tab; 3] = [Tab::Train, Tab::Episode, Tab::Runs];
+    pub const ALL: [Tab; 4] = [Tab::Train, Tab::Episode, Tab::Runs, Tab::Analysis];
     pub fn title(self) -> &'static str {
         match self {
             Tab::Train => "1 Train",
             Tab::Episode => "2 Episode",
             Tab::Runs => "3 Runs",
+            Tab::Analysis => "4 Analysis",
         }
     }
 }
@@ -58,6 +61,8 @@ pub struct App {
     pub train_sel: usize,
     pub probe: Option<Box<dyn crate::envs::Env>>,
     probe_task: Option<crate::train::TaskConfig>,
+    /// The saved analysis on show in the Analysis view.
+    pub analysis: Option<AnalysisView>,
 }
 
 impl App {
@@ -85,6 +90,7 @@ impl App {
             train_sel: 0,
             probe: None,
             probe_task: None,
+            analysis: None,
         };
         app.refresh_runs();
         match open {
@@ -237,6 +243,7 @@ impl App {
                 self.refresh_runs();
                 self.tab = Tab::Runs;
             }
+            KeyCode::Char('4') => self.show_analysis(),
             KeyCode::Tab => {
                 let i = Tab::ALL.iter().position(|&t| t == self.tab).unwrap_or(0);
                 self.tab = Tab::ALL[(i + 1) % Tab::ALL.len()];
@@ -248,6 +255,7 @@ impl App {
                 Tab::Train => self.train_key(k),
                 Tab::Episode => self.episode_key(k),
                 Tab::Runs => self.runs_key(k),
+                Tab::Analysis => self.analysis_key(k),
             },
         }
     }
@@ -398,8 +406,65 @@ impl App {
                 }
             }
             KeyCode::Char('c') => self.compare = !self.compare,
+            KeyCode::Char('a') => {
+                if let Some(r) = self.runs.get(self.run_sel) {
+                    let (id, path) = (r.listing.id.clone(), r.listing.path.clone());
+                    self.open_analysis(&id, &path);
+                }
+            }
             KeyCode::Char('d') if n > 0 => {
                 self.confirm_delete = true;
+            }
+            _ => {}
+        }
+    }
+
+    /// Load a run's saved analysis into the Analysis view (an unreadable one shows its error).
+    pub fn open_analysis(&mut self, id: &str, path: &std::path::Path) {
+        let v = AnalysisView::load(id, path);
+        self.message = Some(match &v.file {
+            Ok(_) => format!("analysis of {id}: ↑/↓ cluster, m map, p probe, z PC2/PC3"),
+            Err(e) => format!("cannot read the analysis of {id}: {e}"),
+        });
+        self.analysis = Some(v);
+        self.tab = Tab::Analysis;
+    }
+
+    /// The Analysis view; with nothing loaded yet, the first saved run that has an analysis
+    /// (the shipped example on a fresh clone).
+    fn show_analysis(&mut self) {
+        if self.analysis.is_none() {
+            if self.runs.is_empty() {
+                self.refresh_runs();
+            }
+            let found = self
+                .runs
+                .iter()
+                .find(|r| crate::analysis::analysis_path(&r.listing.path).is_file())
+                .map(|r| (r.listing.id.clone(), r.listing.path.clone()));
+            if let Some((id, path)) = found {
+                return self.open_analysis(&id, &path);
+            }
+        }
+        self.tab = Tab::Analysis;
+    }
+
+    fn analysis_key(&mut self, k: KeyEvent) {
+        let Some(v) = &mut self.analysis else {
+            self.message = Some("no analysis: press a on a run in the Runs view (3)".into());
+            return;
+        };
+        match k.code {
+            KeyCode::Down | KeyCode::Char('j') => v.select(1),
+            KeyCode::Up | KeyCode::Char('k') => v.select(-1),
+            KeyCode::Char('m') => v.map = v.map.next(),
+            KeyCode::Char('z') => v.pc3 = !v.pc3,
+            KeyCode::Char('p') => {
+                if let Err(e) = v.toggle_probe() {
+                    self.message = Some(e);
+                } else {
+                    v.cluster = None;
+                }
             }
             _ => {}
         }

@@ -2,6 +2,7 @@
 //! depends on it. Training runs on its own threads ([`worker`]); the UI renders owned snapshots
 //! and never blocks on training.
 
+pub mod analysis_view;
 pub mod app;
 pub mod player;
 pub mod theme;

@@ -11,7 +11,7 @@ pub fn render(f: &mut Frame, area: Rect) {
     let lines = vec![
         Line::styled("CommNet Workbench: keys", theme::TITLE),
         Line::raw(""),
-        Line::raw("  1 2 3 / Tab   Train, Episode and Runs views"),
+        Line::raw("  1 2 3 4 / Tab Train, Episode, Runs and Analysis views"),
         Line::raw(
             "  ?             this help (any key closes it)     q / Ctrl-C  quit (training saves first)",
         ),
@@ -41,6 +41,12 @@ pub fn render(f: &mut Frame, area: Rect) {
         Line::raw(
             "  space, c      mark runs, compare their curves    d  delete (asks y/n)   R  refresh",
         ),
+        Line::raw("  a             open the run's saved analysis (commnet analyze RUN makes one)"),
+        Line::raw(""),
+        Line::styled("  Analysis", theme::TAB_ACTIVE),
+        Line::raw("  ↑ / ↓         highlight a c~ cluster in both PCA plots and map where it is emitted"),
+        Line::raw("  m             map: emitting cells / mean |c~| per cell / braking rate per cell"),
+        Line::raw("  p             two-car probe (on the main axes)  z  vertical axis PC2 / PC3"),
     ];
     let r = centered(area, 96, lines.len() as u16 + 2);
     f.render_widget(Clear, r);

@@ -1,5 +1,6 @@
 //! Rendering: a pure function of the [`App`] state, one module per view.
 
+mod analysis;
 mod episode;
 pub mod grid;
 mod help;
@@ -42,7 +43,7 @@ pub fn render(app: &App, f: &mut Frame) {
     let titles: Vec<Line> = Tab::ALL.iter().map(|t| Line::raw(t.title())).collect();
     let sel = Tab::ALL.iter().position(|&t| t == app.tab).unwrap_or(0);
     let [tabs_area, title_area] =
-        Layout::horizontal([Constraint::Length(34), Constraint::Min(10)]).areas(top);
+        Layout::horizontal([Constraint::Length(46), Constraint::Min(10)]).areas(top);
     f.render_widget(
         Tabs::new(titles)
             .select(sel)
@@ -58,6 +59,7 @@ pub fn render(app: &App, f: &mut Frame) {
         Tab::Train => train::render(app, f, body),
         Tab::Episode => episode::render(app, f, body),
         Tab::Runs => runs::render(app, f, body),
+        Tab::Analysis => analysis::render(app, f, body),
     }
     let msg = app.message.clone().unwrap_or_default();
     f.render_widget(
@@ -99,8 +101,18 @@ fn key_bar(app: &App) -> Paragraph<'static> {
             ("r", "resume"),
             ("space", "mark"),
             ("c", "compare"),
+            ("a", "analysis"),
             ("d", "delete"),
             ("?", "help"),
+        ],
+        Tab::Analysis => &[
+            ("↑/↓", "cluster"),
+            ("m", "map"),
+            ("p", "probe"),
+            ("z", "PC2/PC3"),
+            ("Tab", "view"),
+            ("?", "help"),
+            ("q", "quit"),
         ],
     };
     let mut spans = Vec::new();
