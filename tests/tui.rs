@@ -207,3 +207,119 @@ fn small_terminal_and_help_overlay() {
     assert!(!app.help, "any key closes the help");
     app.quit();
 }
+
+/// A hand-made traffic analysis: three cars parked at fixed cells on a 6x6 cross, each always
+/// sending its own message (one loud, two near-silent), so the clusters, their cells and the
+/// maps are known.
+fn synthetic_analysis() -> commnet::analysis::AnalysisFile {
+    use commnet::analysis::cluster::ClusterChoice;
+    use commnet::analysis::file::{AnalysisSettings, TrafficAnalysis};
+    use commnet::analysis::record::{AgentFrame, EpisodeRecord, Frame};
+    use commnet::analysis::study::{Fit, build_study};
+    let cells = [(2, 3), (3, 5), (5, 4)];
+    let msgs = [[6.0f32, 0.0, 0.0], [0.0, 0.3, 0.0], [0.0, 0.0, 0.2]];
+    let mut recs = Vec::new();
+    for e in 0..3 {
+        let mut frames = Vec::new();
+        for t in 0..8usize {
+            let agents = (0..3)
+                .map(|s| {
+                    let wobble = 0.01 * ((e * 8 + t + s) % 5) as f32;
+                    let m: Vec<f32> = msgs[s].iter().map(|x| x + wobble).collect();
+                    AgentFrame {
+                        slot: s,
+                        alive: true,
+                        pos: Some(cells[s]),
+                        label: String::new(),
+                        probs: vec![vec![0.5, 0.5]],
+                        action: vec![(s == 2 && t % 2 == 0) as u32],
+                        baseline: 0.0,
+                        hidden: vec![s as f32 + wobble, t as f32 * 0.1, 1.0 - wobble],
+                        messages: vec![m],
+                        comm_norm: 0.0,
+                        hears: (0..3).filter(|&o| o != s).collect(),
+                    }
+                })
+                .collect();
+            frames.push(Frame {
+                t,
+                grid: vec![],
+                styles: vec![],
+                colors: vec![],
+                rewards: vec![],
+                agents,
+            });
+        }
+        recs.push(EpisodeRecord {
+            eval_seed: 0,
+            index: e,
+            success: true,
+            total_reward: 0.0,
+            frames,
+        });
+    }
+    let id = |_: usize, m: &[f32]| Some(m.to_vec());
+    let main = build_study(
+        "main (N_max 3)",
+        3,
+        &recs,
+        (6, 6),
+        0,
+        &id,
+        Fit::New {
+            clusters: ClusterChoice::Fixed { k: 3 },
+            seed: 0,
+        },
+    )
+    .unwrap();
+    commnet::analysis::AnalysisFile {
+        format_version: commnet::analysis::file::ANALYSIS_FORMAT_VERSION,
+        run: "synthetic".into(),
+        task: "traffic".into(),
+        model: "hand-made".into(),
+        created_unix: 0,
+        settings: AnalysisSettings {
+            episodes: 3,
+            eval_seed: 0,
+            hardness: 1.0,
+            hop: 0,
+            clusters: ClusterChoice::Fixed { k: 3 },
+            probe_episodes: 0,
+            seed: 0,
+        },
+        traffic: Some(TrafficAnalysis {
+            layout: ["..##..", "..##..", "######", "######", "..##..", "..##.."]
+                .iter()
+                .map(|s| s.to_string())
+                .collect(),
+            main,
+            probe: None,
+            probe_note: Some("skipped".into()),
+        }),
+        levers: None,
+    }
+}
+
+#[test]
+fn analysis_view_links_clusters_across_panels() {
+    use commnet::tui::analysis_view::AnalysisView;
+    let dir = tempfile::tempdir().unwrap();
+    let mut app = App::new(dir.path().to_path_buf(), 1, traffic_cfg(), None);
+    let file = synthetic_analysis();
+    let loud = file.traffic.as_ref().unwrap().main.samples[0].cluster as usize;
+    app.analysis = Some(AnalysisView::from_file("synthetic", Ok(file)));
+    app.tab = Tab::Analysis;
+    insta::assert_snapshot!("analysis_view_all", screen(&app, 120, 36));
+    // Select the loud car's cluster: its row is highlighted and the map shows its one cell.
+    for _ in 0..=loud {
+        key(&mut app, KeyCode::Down);
+    }
+    assert_eq!(app.analysis.as_ref().unwrap().cluster, Some(loud));
+    let s = screen(&app, 120, 36);
+    insta::assert_snapshot!("analysis_view_loud_cluster", s);
+    let letter = (b'A' + loud as u8) as char;
+    assert!(s.contains(&format!(" {letter} emitted at ")), "{s}");
+    key(&mut app, KeyCode::Char('p'));
+    assert!(app.message.as_deref().unwrap_or("").contains("no two-car probe"));
+    app.quit();
+}
