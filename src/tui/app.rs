@@ -35,6 +35,8 @@ pub struct RunRow {
     pub listing: RunListing,
     pub best: Option<f64>,
     pub metrics: Vec<EpochMetrics>,
+    /// Whether `commnet analyze` saved an analysis for it.
+    pub has_analysis: bool,
 }
 
 pub struct App {
@@ -180,6 +182,7 @@ impl App {
                     .map(|m| m.score)
                     .fold(None, |a: Option<f64>, b| Some(a.map_or(b, |a| a.max(b))));
                 RunRow {
+                    has_analysis: crate::analysis::analysis_path(&listing.path).is_file(),
                     listing,
                     best,
                     metrics,
@@ -440,7 +443,7 @@ impl App {
             let found = self
                 .runs
                 .iter()
-                .find(|r| crate::analysis::analysis_path(&r.listing.path).is_file())
+                .find(|r| r.has_analysis)
                 .map(|r| (r.listing.id.clone(), r.listing.path.clone()));
             if let Some((id, path)) = found {
                 return self.open_analysis(&id, &path);

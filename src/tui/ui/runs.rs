@@ -16,7 +16,7 @@ pub fn render(app: &App, f: &mut Frame, area: Rect) {
         [area, Rect::default()]
     };
     let header = Row::new(vec![
-        "", "run", "task", "model", "module", "status", "epochs", "best", "date",
+        "", "run", "task", "model", "module", "status", "epochs", "best", "an.", "date",
     ])
     .style(theme::TITLE);
     let rows: Vec<Row> = app
@@ -58,6 +58,11 @@ pub fn render(app: &App, f: &mut Frame, area: Rect) {
                         r.best
                             .map(|b| format!("{b:.3}"))
                             .unwrap_or_else(|| "-".into()),
+                        if r.has_analysis {
+                            "yes".into()
+                        } else {
+                            String::new()
+                        },
                         date_string(date),
                     ])
                 }
@@ -84,6 +89,7 @@ pub fn render(app: &App, f: &mut Frame, area: Rect) {
         Constraint::Length(9),
         Constraint::Length(6),
         Constraint::Length(6),
+        Constraint::Length(3),
         Constraint::Min(16),
     ];
     let title = if app.confirm_delete {
