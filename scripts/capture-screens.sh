@@ -27,6 +27,23 @@ keys q; sleep 2
 start "$B --dir /tmp/tuicap tui --preset levers-commnet-reinforce --threads 2" 3
 keys t; sleep 25; cap levers-train-running
 keys q; sleep 3
+# Analysis view: the shipped example (all clusters, one cluster, the norm and brake maps, the
+# probe), then a lever run's Fig. 4 view.
+start "$B --dir /work/main/saved_runs tui --threads 1" 3
+keys 4; cap analysis-traffic-all
+keys Down; cap analysis-traffic-cluster-A
+keys Down; cap analysis-traffic-cluster-B
+keys m; cap analysis-traffic-comm-norm-map
+keys m; cap analysis-traffic-brake-map
+keys m p; cap analysis-traffic-probe
+keys q; sleep 2
+rm -rf /tmp/levana && mkdir -p /tmp/levana
+cp -r /work/results_runs/levers-commnet-supervised-s1 /tmp/levana/
+"$B" --dir /tmp/levana analyze levers-commnet-supervised-s1 --threads 1 > /dev/null
+start "$B --dir /tmp/levana tui --preset levers-commnet-supervised --threads 1" 3
+keys 4; cap analysis-levers
+keys z; cap analysis-levers-pc3
+keys q; sleep 2
 # Too small.
 tmux kill-server 2>/dev/null; tmux new-session -d -s w -x 70 -y 20 "$B --dir /tmp/tuicap tui; sleep 60"; sleep 3; cap too-small
 tmux kill-server 2>/dev/null
