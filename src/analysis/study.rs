@@ -108,6 +108,10 @@ pub struct Silence {
     /// of the largest deviation): silence of the informative part.
     pub comm_centered_silent_fraction: f32,
     pub hidden_centered_silent_fraction: f32,
+    /// 10th, 50th and 90th percentiles of |c~| and |h|, as fractions of their largest norm: the
+    /// shape of the distribution the 10% threshold cuts.
+    pub comm_norm_percentiles: [f32; 3],
+    pub hidden_norm_percentiles: [f32; 3],
 }
 
 /// Per-cell maps, row-major over `rows x cols` (cell (y, x) at `(y-1) * cols + (x-1)`).
@@ -264,6 +268,17 @@ fn top_cells(map: &std::collections::BTreeMap<(i16, i16), u32>, n: usize) -> Vec
     v
 }
 
+/// 10th, 50th, 90th percentiles of `v` divided by `max` (nearest rank).
+fn percentiles(v: impl Iterator<Item = f32>, max: f32) -> [f32; 3] {
+    let mut v: Vec<f32> = v.collect();
+    if v.is_empty() || max <= 0.0 {
+        return [0.0; 3];
+    }
+    v.sort_by(f32::total_cmp);
+    let at = |q: f32| v[((q * (v.len() - 1) as f32).round() as usize).min(v.len() - 1)] / max;
+    [at(0.1), at(0.5), at(0.9)].map(round4)
+}
+
 fn round4(x: f32) -> f32 {
     (x * 1e4).round() / 1e4
 }
@@ -348,6 +363,8 @@ pub fn build_study(
             .count() as f32
             / n as f32,
         comm_mean_norm: norm(&comm_pca.mean),
+        comm_norm_percentiles: percentiles(g.samples.iter().map(|s| s.comm_norm), comm_max),
+        hidden_norm_percentiles: percentiles(g.samples.iter().map(|s| s.hidden_norm), hidden_max),
         comm_centered_silent_fraction: centered_silent(&g.comm, &comm_pca.mean),
         hidden_centered_silent_fraction: centered_silent(&g.hidden, &hidden_pca.mean),
     };
@@ -519,6 +536,8 @@ mod tests {
         // Three of four messages are below 10% of the largest norm (5): 0.1, 0.1, 0.
         assert!((st.silence.comm_silent_fraction - 0.75).abs() < 1e-6);
         assert_eq!(st.silence.hidden_silent_fraction, 0.0);
+        // Norms 5, 0.1, 0.1, 0 over the largest (5): nearest-rank 10/50/90th percentiles.
+        assert_eq!(st.silence.comm_norm_percentiles, [0.0, 0.02, 1.0]);
         // The loud message has a cluster to itself, emitted at (2, 3), heard by a braking car
         // whose cell is recorded.
         let c = &st.clusters[loud.cluster as usize];

@@ -42,6 +42,13 @@ fn study_text(out: &mut String, st: &Study) {
         s.comm_mean_norm,
         s.hidden_centered_silent_fraction * 100.0
     );
+    let q = |p: [f32; 3]| format!("{:.2} / {:.2} / {:.2}", p[0], p[1], p[2]);
+    let _ = writeln!(
+        out,
+        "  norm percentiles 10/50/90 as a fraction of the largest: c~ {}, h {}",
+        q(s.comm_norm_percentiles),
+        q(s.hidden_norm_percentiles)
+    );
     let sil: Vec<String> = st
         .clustering
         .silhouette
