@@ -160,7 +160,55 @@ impl NotesNet {
     }
 }
 
+/// `--autodiff-only N` / `--controller-only N`: N single-threaded steps and nothing else, a
+/// small stable workload for `valgrind --tool=callgrind` (instruction counts do not depend on
+/// the machine's load, unlike wall-clock time).
+fn run_only(a: &BenchArgs) -> Result<bool> {
+    if let Some(n) = a.autodiff_only {
+        let input = shard_input(B);
+        let net = NotesNet::new(B * J);
+        let mut tape = Tape::new();
+        net.fwd_bwd(&mut tape, &input);
+        let t = Instant::now();
+        for _ in 0..n {
+            net.fwd_bwd(&mut tape, &input);
+        }
+        let ms = t.elapsed().as_secs_f64() * 1e3 / n.max(1) as f64;
+        let g: f32 = tape.param_grads().iter().map(|m| m.sum()).sum();
+        println!("autodiff-only: {n} steps, {ms:.2} ms/step (mean), grad sum {g:.6e}");
+        return Ok(true);
+    }
+    if let Some(n) = a.controller_only {
+        let cfg = ModelConfig {
+            hidden: D,
+            hops: 3,
+            ..ModelConfig::default()
+        };
+        let task = TaskShape {
+            input_dim: INPUT,
+            action_heads: vec![2],
+            n_slots: J,
+        };
+        let model = Controller::new(cfg.validate(&task)?, &mut SmallRng::seed_from_u64(1));
+        let input = shard_input(B);
+        let (mut tape, mut sc) = (Tape::new(), Scratch::default());
+        fwd_bwd(&model, &mut tape, &mut sc, &input);
+        let t = Instant::now();
+        for _ in 0..n {
+            fwd_bwd(&model, &mut tape, &mut sc, &input);
+        }
+        let ms = t.elapsed().as_secs_f64() * 1e3 / n.max(1) as f64;
+        let g: f32 = tape.param_grads().iter().map(|m| m.sum()).sum();
+        println!("controller-only: {n} steps, {ms:.2} ms/step (mean), grad sum {g:.6e}");
+        return Ok(true);
+    }
+    Ok(false)
+}
+
 pub fn run(a: &BenchArgs) -> Result<()> {
+    if run_only(a)? {
+        return Ok(());
+    }
     let budget = if a.quick {
         Duration::from_millis(300)
     } else {
