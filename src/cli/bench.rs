@@ -169,13 +169,11 @@ fn run_only(a: &BenchArgs) -> Result<bool> {
         let net = NotesNet::new(B * J);
         let mut tape = Tape::new();
         net.fwd_bwd(&mut tape, &input);
-        let t = Instant::now();
+        let (t, cpu0) = (Instant::now(), cpu_seconds());
         for _ in 0..n {
             net.fwd_bwd(&mut tape, &input);
         }
-        let ms = t.elapsed().as_secs_f64() * 1e3 / n.max(1) as f64;
-        let g: f32 = tape.param_grads().iter().map(|m| m.sum()).sum();
-        println!("autodiff-only: {n} steps, {ms:.2} ms/step (mean), grad sum {g:.6e}");
+        report_only("autodiff-only", n, t.elapsed(), cpu0, tape.param_grads());
         return Ok(true);
     }
     if let Some(n) = a.controller_only {
@@ -193,16 +191,35 @@ fn run_only(a: &BenchArgs) -> Result<bool> {
         let input = shard_input(B);
         let (mut tape, mut sc) = (Tape::new(), Scratch::default());
         fwd_bwd(&model, &mut tape, &mut sc, &input);
-        let t = Instant::now();
+        let (t, cpu0) = (Instant::now(), cpu_seconds());
         for _ in 0..n {
             fwd_bwd(&model, &mut tape, &mut sc, &input);
         }
-        let ms = t.elapsed().as_secs_f64() * 1e3 / n.max(1) as f64;
-        let g: f32 = tape.param_grads().iter().map(|m| m.sum()).sum();
-        println!("controller-only: {n} steps, {ms:.2} ms/step (mean), grad sum {g:.6e}");
+        report_only("controller-only", n, t.elapsed(), cpu0, tape.param_grads());
         return Ok(true);
     }
     Ok(false)
+}
+
+/// CPU seconds used by this process so far (user + system, from /proc/self/stat, Linux only;
+/// 10 ms resolution). Unlike wall-clock time it hardly depends on other processes' load.
+fn cpu_seconds() -> Option<f64> {
+    let s = std::fs::read_to_string("/proc/self/stat").ok()?;
+    let rest = &s[s.rfind(')')? + 2..];
+    let f: Vec<&str> = rest.split_whitespace().collect();
+    let ticks: f64 = f.get(11)?.parse::<f64>().ok()? + f.get(12)?.parse::<f64>().ok()?;
+    Some(ticks / 100.0)
+}
+
+fn report_only(what: &str, n: usize, wall: Duration, cpu0: Option<f64>, grads: &[Mat]) {
+    let n = n.max(1) as f64;
+    let ms = wall.as_secs_f64() * 1e3 / n;
+    let cpu = match (cpu0, cpu_seconds()) {
+        (Some(a), Some(b)) => format!("{:.2}", (b - a) * 1e3 / n),
+        _ => "?".into(),
+    };
+    let g: f32 = grads.iter().map(|m| m.sum()).sum();
+    println!("{what}: {n} steps, {ms:.2} ms/step wall, {cpu} ms/step CPU, grad sum {g:.6e}");
 }
 
 pub fn run(a: &BenchArgs) -> Result<()> {
