@@ -75,6 +75,9 @@ enum Op {
         offsets: Span,
         senders: Span,
         weights: Span,
+        /// The graph is a partition into cliques (see [`clique_partition`]): computed as
+        /// `w (sum over the clique - self)` instead of a gather over every edge.
+        clique: bool,
     },
     LstmGates(Var),
     LstmCell {
@@ -191,6 +194,9 @@ pub struct Tape {
     vars: Vec<Var>,
     param_nodes: Vec<Option<Var>>,
     param_grads: Vec<Mat>,
+    /// Scratch of ops (not part of the record): a column sum, a leader per column.
+    tmp_f32: Vec<f32>,
+    tmp_u32: Vec<u32>,
 }
 
 impl Tape {
@@ -288,6 +294,32 @@ impl Sink<'_> {
         Some((&mut self.grads[i], first))
     }
 
+    /// Hand the whole buffer `g` over as the gradient of `v` when that is all `v` would get so
+    /// far (first touch, same number of elements, not a parameter): the buffers are swapped, so
+    /// nothing is copied. Returns false (and leaves `g` alone) otherwise; `g` then still holds
+    /// the incoming gradient and the caller adds it in the ordinary way. After a true return,
+    /// `g` holds garbage.
+    fn give(&mut self, v: Var, g: &mut Mat) -> bool {
+        let n = &self.nodes[v.index()];
+        let i = v.index();
+        if !n.needs_grad || matches!(n.op, Op::Param(_)) || self.init[i] {
+            return false;
+        }
+        if n.rows * n.cols != g.len() {
+            return false;
+        }
+        std::mem::swap(&mut self.grads[i], g);
+        reshape(&mut self.grads[i], n.rows, n.cols, false);
+        self.init[i] = true;
+        true
+    }
+
+    /// Whether `v` takes a gradient that nothing has written yet (a node, not a parameter).
+    fn is_fresh(&self, v: Var) -> bool {
+        let n = &self.nodes[v.index()];
+        n.needs_grad && !matches!(n.op, Op::Param(_)) && !self.init[v.index()]
+    }
+
     /// Like `get`, but zero-filled on first touch: for ops that write only part of the gradient.
     fn get_zeroed(&mut self, v: Var) -> Option<&mut Mat> {
         self.get(v).map(|(g, first)| {
@@ -304,6 +336,28 @@ fn put(dst: &mut f32, v: f32, first: bool) {
     if first { *dst = v } else { *dst += v }
 }
 
+/// Add the gradient `g` (same number of elements) to input `x`: hand the buffer over when it
+/// is x's first contribution, else copy or add. `g` may hold garbage afterwards, so call this
+/// last for a buffer, but it is left intact when it was not handed over.
+fn pass_through(sink: &mut Sink<'_>, x: Var, g: &mut Mat) {
+    if !sink.give(x, g) {
+        add_into(sink, x, g);
+    }
+}
+
+/// Add the gradient `g` to input `x` by copying (first contribution) or adding.
+fn add_into(sink: &mut Sink<'_>, x: Var, g: &Mat) {
+    if let Some((dx, first)) = sink.get(x) {
+        if first {
+            dx.as_mut_slice().copy_from_slice(g.as_slice());
+        } else {
+            for (o, &gg) in dx.as_mut_slice().iter_mut().zip(g.as_slice()) {
+                *o += gg;
+            }
+        }
+    }
+}
+
 fn row_sums_into(g: &Mat, db: &mut Mat, first: bool) {
     let rows = g.nrows();
     if first {
@@ -313,6 +367,106 @@ fn row_sums_into(g: &Mat, db: &mut Mat, first: bool) {
     for col in g.as_slice().chunks_exact(rows.max(1)) {
         for (d, &x) in db.iter_mut().zip(col) {
             *d += x;
+        }
+    }
+}
+
+/// Whether the CSR graph is a partition of its columns into cliques: every receiver r with
+/// senders lists them strictly ascending, without r, all with one weight w, and every member of
+/// `T = {r} + senders(r)` has the same set T and weight w; receivers without senders belong to no
+/// clique. The broadcast mean over the alive agents of each episode is such a graph. Costs one
+/// look at every edge (integers only); `leader` is scratch.
+fn clique_partition(offs: &[u32], snd: &[u32], wts: &[f32], leader: &mut Vec<u32>) -> bool {
+    let n = offs.len().saturating_sub(1);
+    leader.clear();
+    leader.resize(n, u32::MAX);
+    for r in 0..n {
+        let (a, b) = (offs[r] as usize, offs[r + 1] as usize);
+        if a == b {
+            continue;
+        }
+        let (l, w) = (&snd[a..b], &wts[a..b]);
+        if w.iter().any(|&x| x != w[0]) || l.windows(2).any(|p| p[0] >= p[1]) {
+            return false;
+        }
+        if l.iter().any(|&s| s as usize == r || s as usize >= n) {
+            return false;
+        }
+        let lead = (l[0] as usize).min(r);
+        if lead < r {
+            // T_r must equal T_lead, with the same weight.
+            if leader[lead] as usize != lead {
+                return false;
+            }
+            let (la, lb) = (offs[lead] as usize, offs[lead + 1] as usize);
+            if lb - la != b - a || wts[la] != w[0] {
+                return false;
+            }
+            // Both sets sorted: T_lead = [lead, L_lead..] and T_r = L_r with r inserted at p;
+            // lead = L_r[0], so compare the rest slice by slice.
+            let tl = &snd[la..lb];
+            let p = l.partition_point(|&s| (s as usize) < r);
+            if l[1..p] != tl[..p - 1] || tl[p - 1] as usize != r || l[p..] != tl[p..] {
+                return false;
+            }
+        }
+        leader[r] = lead as u32;
+    }
+    (0..n).all(|r| {
+        snd[offs[r] as usize..offs[r + 1] as usize]
+            .iter()
+            .all(|&s| leader[s as usize] == leader[r])
+    })
+}
+
+/// `out = M x` (or `out += M x` unless `first`) for the d x n columns of `x`, where M is a clique
+/// partition (see [`clique_partition`]): column t of a clique T with weight w gets
+/// `w (sum_{u in T} x_u - x_t)`, and columns in no clique get 0. M is symmetric, so the same
+/// function is the op's forward and backward.
+#[allow(clippy::too_many_arguments)]
+fn clique_apply(
+    d: usize,
+    offs: &[u32],
+    snd: &[u32],
+    wts: &[f32],
+    x: &[f32],
+    out: &mut [f32],
+    first: bool,
+    sum: &mut Vec<f32>,
+) {
+    let n = offs.len().saturating_sub(1);
+    sum.clear();
+    sum.resize(d, 0.0);
+    for r in 0..n {
+        let (a, b) = (offs[r] as usize, offs[r + 1] as usize);
+        if a == b {
+            if first {
+                out[r * d..(r + 1) * d].fill(0.0);
+            }
+            continue;
+        }
+        if (snd[a] as usize) < r {
+            continue; // not the leader: written with its clique
+        }
+        let w = wts[a];
+        let members = std::iter::once(r).chain(snd[a..b].iter().map(|&s| s as usize));
+        sum.copy_from_slice(&x[r * d..(r + 1) * d]);
+        for t in members.clone().skip(1) {
+            for (s, &v) in sum.iter_mut().zip(&x[t * d..(t + 1) * d]) {
+                *s += v;
+            }
+        }
+        for t in members {
+            let (o, xt) = (&mut out[t * d..(t + 1) * d], &x[t * d..(t + 1) * d]);
+            if first {
+                for ((o, &s), &v) in o.iter_mut().zip(sum.iter()).zip(xt) {
+                    *o = w * (s - v);
+                }
+            } else {
+                for ((o, &s), &v) in o.iter_mut().zip(sum.iter()).zip(xt) {
+                    *o += w * (s - v);
+                }
+            }
         }
     }
 }
@@ -652,6 +806,10 @@ impl<'a> Graph<'a> {
 
     /// Communication: column r of the output is `sum_s w_rs h_s` over the senders of r in
     /// `graph` (Eq. 2, or Eq. 3 for local connectivity).
+    ///
+    /// When the graph is a partition into cliques with one weight per clique (the broadcast mean
+    /// of Eq. 2 over the alive agents of each episode), column r is computed as
+    /// `w (S - h_r)` with S the clique's column sum: 3 flops per element instead of 2 (J - 1).
     pub fn comm(&mut self, h: Var, graph: &CommGraph) -> Var {
         let (d, n) = self.shape(h);
         assert_eq!(
@@ -660,6 +818,9 @@ impl<'a> Graph<'a> {
             "comm: graph has {} receivers for {n} columns",
             graph.n_receivers()
         );
+        let mut leader = std::mem::take(&mut self.tape.tmp_u32);
+        let clique = clique_partition(&graph.offsets, &graph.senders, &graph.weights, &mut leader);
+        self.tape.tmp_u32 = leader;
         let offsets = self.span_u32(&graph.offsets);
         let senders = self.span_u32(&graph.senders);
         let weights = self.span_f32(&graph.weights);
@@ -670,11 +831,13 @@ impl<'a> Graph<'a> {
                 offsets,
                 senders,
                 weights,
+                clique,
             },
             d,
             n,
             ng,
         );
+        let mut sum = std::mem::take(&mut self.tape.tmp_f32);
         let (nodes, values, params) = self.vals();
         let hv = val(nodes, values, params, h).as_slice();
         let (offs, snd, wts) = (
@@ -682,16 +845,21 @@ impl<'a> Graph<'a> {
             &self.tape.u32s[senders.range()],
             &self.tape.f32s[weights.range()],
         );
-        for (r, col) in out.as_mut_slice().chunks_exact_mut(d.max(1)).enumerate() {
-            col.fill(0.0);
-            for e in offs[r] as usize..offs[r + 1] as usize {
-                let s = snd[e] as usize;
-                let w = wts[e];
-                for (o, &x) in col.iter_mut().zip(&hv[s * d..(s + 1) * d]) {
-                    *o += w * x;
+        if clique {
+            clique_apply(d, offs, snd, wts, hv, out.as_mut_slice(), true, &mut sum);
+        } else {
+            for (r, col) in out.as_mut_slice().chunks_exact_mut(d.max(1)).enumerate() {
+                col.fill(0.0);
+                for e in offs[r] as usize..offs[r + 1] as usize {
+                    let s = snd[e] as usize;
+                    let w = wts[e];
+                    for (o, &x) in col.iter_mut().zip(&hv[s * d..(s + 1) * d]) {
+                        *o += w * x;
+                    }
                 }
             }
         }
+        self.tape.tmp_f32 = sum;
         self.finish(v, out)
     }
 
@@ -895,7 +1063,7 @@ impl<'a> Graph<'a> {
             if let Op::Param(_) | Op::Input = node.op {
                 continue;
             }
-            let g = std::mem::take(&mut t.grads[i]);
+            let mut g = std::mem::take(&mut t.grads[i]);
             let mut sink = Sink {
                 nodes: &t.nodes,
                 grads: &mut t.grads,
@@ -904,7 +1072,7 @@ impl<'a> Graph<'a> {
             };
             backward_op(
                 node,
-                &g,
+                &mut g,
                 &t.values[i],
                 &t.values,
                 self.params,
@@ -912,6 +1080,7 @@ impl<'a> Graph<'a> {
                 &t.f32s,
                 &t.vars,
                 &mut sink,
+                &mut t.tmp_f32,
             );
             t.grads[i] = g;
         }
@@ -921,7 +1090,7 @@ impl<'a> Graph<'a> {
 #[allow(clippy::too_many_arguments)]
 fn backward_op(
     node: Node,
-    g: &Mat,
+    g: &mut Mat,
     y: &Mat,
     values: &[Mat],
     params: &Params,
@@ -929,9 +1098,39 @@ fn backward_op(
     f32s: &[f32],
     vars: &[Var],
     sink: &mut Sink<'_>,
+    tmp: &mut Vec<f32>,
 ) {
     let nodes = sink.nodes;
     let v = |x: Var| val(nodes, values, params, x);
+    // Pass-through ops hand the incoming buffer itself to one input (Sink::give) instead of
+    // copying it; everything they need from `g` is read before that.
+    match node.op {
+        Op::AddBias { x, b } => {
+            if let Some((db, first)) = sink.get(b) {
+                row_sums_into(g, db, first);
+            }
+            pass_through(sink, x, g);
+            return;
+        }
+        Op::Add(a, b) => {
+            // Copy or add into one input, then hand the buffer to the other (a == b works:
+            // the second sees the first's contribution and adds).
+            let (copy, give) = if a != b && !sink.is_fresh(a) && sink.is_fresh(b) {
+                (a, b)
+            } else {
+                (b, a)
+            };
+            add_into(sink, copy, g);
+            pass_through(sink, give, g);
+            return;
+        }
+        Op::Reshape(x) => {
+            pass_through(sink, x, g);
+            return;
+        }
+        _ => {}
+    }
+    let g: &Mat = g;
     let gs = g.as_slice();
     match node.op {
         Op::Param(_) | Op::Input => {}
@@ -973,25 +1172,7 @@ fn backward_op(
                 row_sums_into(g, db, first);
             }
         }
-        Op::AddBias { x, b } => {
-            if let Some((dx, first)) = sink.get(x) {
-                for (o, &gg) in dx.as_mut_slice().iter_mut().zip(gs) {
-                    put(o, gg, first);
-                }
-            }
-            if let Some((db, first)) = sink.get(b) {
-                row_sums_into(g, db, first);
-            }
-        }
-        Op::Add(a, b) => {
-            for x in [a, b] {
-                if let Some((dx, first)) = sink.get(x) {
-                    for (o, &gg) in dx.as_mut_slice().iter_mut().zip(gs) {
-                        put(o, gg, first);
-                    }
-                }
-            }
-        }
+        Op::AddBias { .. } | Op::Add(..) | Op::Reshape(_) => unreachable!("handled above"),
         Op::Mul(a, b) => {
             // Values are read before either gradient is written, so mul(a, a) is right too.
             if let Some((da, first)) = sink.get(a) {
@@ -1060,26 +1241,25 @@ fn backward_op(
                 }
             }
         }
-        Op::Reshape(x) => {
-            if let Some((dx, first)) = sink.get(x) {
-                for (o, &gg) in dx.as_mut_slice().iter_mut().zip(gs) {
-                    put(o, gg, first);
-                }
-            }
-        }
         Op::CommMean {
             h,
             offsets,
             senders,
             weights,
+            clique,
         } => {
             let d = node.rows;
-            if let Some(dh) = sink.get_zeroed(h) {
-                let (offs, snd, wts) = (
-                    &u32s[offsets.range()],
-                    &u32s[senders.range()],
-                    &f32s[weights.range()],
-                );
+            let (offs, snd, wts) = (
+                &u32s[offsets.range()],
+                &u32s[senders.range()],
+                &f32s[weights.range()],
+            );
+            if clique {
+                // The operator is symmetric on a clique partition: dh = w (G - g_s).
+                if let Some((dh, first)) = sink.get(h) {
+                    clique_apply(d, offs, snd, wts, gs, dh.as_mut_slice(), first, tmp);
+                }
+            } else if let Some(dh) = sink.get_zeroed(h) {
                 let dhs = dh.as_mut_slice();
                 for (r, gc) in gs.chunks_exact(d.max(1)).enumerate() {
                     for e in offs[r] as usize..offs[r + 1] as usize {
@@ -1219,6 +1399,67 @@ fn backward_op(
                     put(o, g0, first);
                 }
             }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The comm op against a dense reference, forward and backward, on graphs that take the
+    /// clique path (broadcast with dead agents) and graphs that must not.
+    #[test]
+    fn comm_clique_path_matches_dense_reference() {
+        let d = 3;
+        let alive = [true, true, false, true, true, true, true, false, true, true];
+        let groups = [0..4, 4..7, 7..8, 8..10];
+        let mut bcast = CommGraph::default();
+        bcast.broadcast(&groups, &alive);
+        let mut local = CommGraph::default();
+        local.clear();
+        for r in 0..10usize {
+            for s in 0..10usize {
+                if s != r && s.abs_diff(r) <= 2 {
+                    local.push_sender(s, 0.0);
+                }
+            }
+            local.finish_receiver(true);
+        }
+        // A broken clique: agent 1 hears only 0 while 0 hears 1 and 3.
+        let mut broken = bcast.clone();
+        broken.weights.iter_mut().for_each(|w| *w = 0.5);
+        let (a, b) = (broken.offsets[1] as usize, broken.offsets[2] as usize);
+        broken.senders.drain(a + 1..b);
+        broken.weights.drain(a + 1..b);
+        for o in &mut broken.offsets[2..] {
+            *o -= (b - a - 1) as u32;
+        }
+        let mut leader = Vec::new();
+        for (graph, want_clique) in [(&bcast, true), (&local, false), (&broken, false)] {
+            let is = clique_partition(&graph.offsets, &graph.senders, &graph.weights, &mut leader);
+            assert_eq!(is, want_clique);
+            let n = graph.n_receivers();
+            let mut dense = Mat::zeros(n, n);
+            for r in 0..n {
+                for e in graph.offsets[r] as usize..graph.offsets[r + 1] as usize {
+                    dense[(r, graph.senders[e] as usize)] += graph.weights[e];
+                }
+            }
+            let mut params = Params::new();
+            let hv = Mat::from_fn(d, n, |i, j| ((i * 5 + j * 3) % 7) as f32 * 0.3 - 0.8);
+            params.add("h", hv.clone());
+            let wv = Mat::from_fn(d, n, |i, j| ((i * 2 + j * 7) % 5) as f32 * 0.2 - 0.4);
+            let mut tape = Tape::new();
+            let mut g = tape.graph(&params);
+            let h = g.param(ParamId(0));
+            let c = g.comm(h, graph);
+            let want = &hv * dense.transpose();
+            assert!((g.value(c) - &want).abs().max() < 1e-6);
+            let loss = g.weighted_sum(c, wv.as_slice());
+            g.backward(loss);
+            let want_grad = &wv * &dense;
+            assert!((&tape.param_grads()[0] - &want_grad).abs().max() < 1e-6);
         }
     }
 }
