@@ -338,19 +338,14 @@ fn levers(v: &AnalysisView, l: &crate::analysis::levers::LeverStudy, f: &mut Fra
         ),
         plot,
     );
-    let rho = |xs: &[f64]| {
-        xs.iter()
-            .enumerate()
-            .map(|(i, r)| format!("PC{} {r:+.2}", i + 1))
-            .collect::<Vec<_>>()
-            .join("  ")
-    };
+    let rho = |xs: &[f64]| xs.iter().map(|r| format!("{r:+6.2}")).collect::<Vec<_>>().join(" ");
     let mut lines = vec![
         Line::styled(format!("{}", v.run), theme::TITLE),
         Line::raw(format!("{} games, {:.1}% all levers distinct", l.games, l.success_rate * 100.0)),
         Line::raw(format!("{} agents, hidden states of {} dims", l.samples.len(), l.dims)),
         Line::raw(""),
         Line::styled("Spearman rank correlation", theme::TITLE),
+        Line::styled("                  PC1    PC2    PC3", theme::DIM),
         Line::raw(format!("with the ID:   {}", rho(&l.spearman_id))),
         Line::raw(format!("with the rank: {}", rho(&l.spearman_rank))),
         Line::raw(""),
