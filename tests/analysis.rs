@@ -103,7 +103,10 @@ fn traffic_analysis_matches_the_recorded_episodes() {
         for f in &r.frames {
             for ag in f.agents.iter().filter(|x| x.alive) {
                 let x = &st.samples[k];
-                assert_eq!((x.episode as usize, x.t as usize, x.slot as usize), (e, f.t, ag.slot));
+                assert_eq!(
+                    (x.episode as usize, x.t as usize, x.slot as usize),
+                    (e, f.t, ag.slot)
+                );
                 assert_eq!(Some((x.row as i32, x.col as i32)), ag.pos);
                 assert_eq!(x.braked, ag.action[0] == 1);
                 let m = ag.messages.last().unwrap();
@@ -113,7 +116,11 @@ fn traffic_analysis_matches_the_recorded_episodes() {
                     .map(|(m, b)| (m - b) * (m - b))
                     .sum::<f32>()
                     .sqrt();
-                assert!((x.comm_norm - n).abs() < 1e-3 * n.max(1.0), "{} vs {n}", x.comm_norm);
+                assert!(
+                    (x.comm_norm - n).abs() < 1e-3 * n.max(1.0),
+                    "{} vs {n}",
+                    x.comm_norm
+                );
                 k += 1;
             }
         }
@@ -153,8 +160,14 @@ fn traffic_analysis_matches_the_recorded_episodes() {
         p.clustering.labels.clear();
     }
     if back != expect {
-        let (x, y) = (serde_json::to_value(&back).unwrap(), serde_json::to_value(&expect).unwrap());
-        panic!("reloaded analysis differs at {}", first_diff(&x, &y, String::new()));
+        let (x, y) = (
+            serde_json::to_value(&back).unwrap(),
+            serde_json::to_value(&expect).unwrap(),
+        );
+        panic!(
+            "reloaded analysis differs at {}",
+            first_diff(&x, &y, String::new())
+        );
     }
     let csv = std::fs::read_to_string(dir.join("samples.csv")).unwrap();
     assert_eq!(csv.lines().count(), k + 1);
@@ -178,7 +191,10 @@ fn traffic_analysis_matches_the_recorded_episodes() {
     app.on_key(KeyEvent::new(KeyCode::Char('4'), KeyModifiers::NONE));
     assert_eq!(app.tab, Tab::Analysis);
     let all = screen(&app, 120, 40);
-    assert!(all.contains("c~ = C h") && all.contains("hidden h"), "{all}");
+    assert!(
+        all.contains("c~ = C h") && all.contains("hidden h"),
+        "{all}"
+    );
     assert!(all.contains("all c~ emitted at"), "{all}");
     app.on_key(KeyEvent::new(KeyCode::Down, KeyModifiers::NONE));
     assert_eq!(app.analysis.as_ref().unwrap().cluster, Some(0));
@@ -197,7 +213,11 @@ fn lever_analysis_orders_hidden_states() {
     let s = trained(
         d.path(),
         "levers-commnet-supervised",
-        &["train.episodes_per_update=16", "train.updates_per_epoch=5", "train.epochs=1"],
+        &[
+            "train.episodes_per_update=16",
+            "train.updates_per_epoch=5",
+            "train.epochs=1",
+        ],
     );
     let o = AnalyzeOptions {
         episodes: Some(40),
@@ -208,7 +228,12 @@ fn lever_analysis_orders_hidden_states() {
     assert_eq!(l.samples.len(), 40 * 5);
     // Every game holds ranks 0..5 once; IDs within the pool.
     for g in 0..40 {
-        let mut r: Vec<u16> = l.samples.iter().filter(|x| x.game == g).map(|x| x.rank).collect();
+        let mut r: Vec<u16> = l
+            .samples
+            .iter()
+            .filter(|x| x.game == g)
+            .map(|x| x.rank)
+            .collect();
         r.sort();
         assert_eq!(r, vec![0, 1, 2, 3, 4]);
     }
@@ -217,7 +242,17 @@ fn lever_analysis_orders_hidden_states() {
     // Concatenated hops: messages (h of every hop but the last) and the final h.
     assert_eq!(l.dims % s.trainer.cfg.model.hidden, 0);
     assert!(l.dims > s.trainer.cfg.model.hidden);
-    assert!(analyze(&s.trainer, "x", &AnalyzeOptions { agents: Some(3), ..o }).is_err());
+    assert!(
+        analyze(
+            &s.trainer,
+            "x",
+            &AnalyzeOptions {
+                agents: Some(3),
+                ..o
+            }
+        )
+        .is_err()
+    );
     let files = plots::write_plots(&a, &d.path().join("p")).unwrap();
     assert_eq!(files.len(), 1);
 }
@@ -228,12 +263,19 @@ fn corrupt_or_newer_analysis_files_are_named() {
     let s = trained(
         d.path(),
         "levers-commnet-supervised",
-        &["train.episodes_per_update=8", "train.updates_per_epoch=1", "train.epochs=1"],
+        &[
+            "train.episodes_per_update=8",
+            "train.updates_per_epoch=1",
+            "train.epochs=1",
+        ],
     );
     let path = analysis_path(s.run.path());
     // Missing.
     let e = AnalysisFile::load(&path).unwrap_err().to_string();
-    assert!(e.contains("analysis.json") && e.contains("commnet analyze"), "{e}");
+    assert!(
+        e.contains("analysis.json") && e.contains("commnet analyze"),
+        "{e}"
+    );
     std::fs::create_dir_all(path.parent().unwrap()).unwrap();
     // Truncated JSON.
     std::fs::write(&path, b"{\"format_version\": 1, \"run\": \"x\", \"ta").unwrap();
@@ -247,7 +289,10 @@ fn corrupt_or_newer_analysis_files_are_named() {
         .output()
         .unwrap();
     let text = String::from_utf8_lossy(&out.stderr);
-    assert!(!out.status.success() && text.contains("analysis.json") && text.contains("corrupt"), "{text}");
+    assert!(
+        !out.status.success() && text.contains("analysis.json") && text.contains("corrupt"),
+        "{text}"
+    );
     // The TUI shows it in the view, and nothing else breaks.
     let mut app = App::new(
         d.path().to_path_buf(),
@@ -257,7 +302,10 @@ fn corrupt_or_newer_analysis_files_are_named() {
     );
     app.on_key(KeyEvent::new(KeyCode::Char('4'), KeyModifiers::NONE));
     let sc = screen(&app, 120, 36);
-    assert!(sc.contains("cannot be shown") && sc.contains("corrupt"), "{sc}");
+    assert!(
+        sc.contains("cannot be shown") && sc.contains("corrupt"),
+        "{sc}"
+    );
     app.on_key(KeyEvent::new(KeyCode::Down, KeyModifiers::NONE));
     app.quit();
     // A newer format.

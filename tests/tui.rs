@@ -320,6 +320,11 @@ fn analysis_view_links_clusters_across_panels() {
     let letter = (b'A' + loud as u8) as char;
     assert!(s.contains(&format!(" {letter} emitted at ")), "{s}");
     key(&mut app, KeyCode::Char('p'));
-    assert!(app.message.as_deref().unwrap_or("").contains("no two-car probe"));
+    assert!(
+        app.message
+            .as_deref()
+            .unwrap_or("")
+            .contains("no two-car probe")
+    );
     app.quit();
 }

@@ -20,9 +20,14 @@ use serde::{Deserialize, Serialize};
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case", tag = "type")]
 pub enum ClusterChoice {
-    Fixed { k: usize },
+    Fixed {
+        k: usize,
+    },
     /// The k in `min..=max` with the best mean silhouette.
-    Auto { min: usize, max: usize },
+    Auto {
+        min: usize,
+        max: usize,
+    },
 }
 
 impl std::str::FromStr for ClusterChoice {
@@ -68,11 +73,7 @@ impl Clustering {
     pub fn assign(&self, x: &[f32]) -> usize {
         let mut best = (0, f64::INFINITY);
         for (i, c) in self.centroids.iter().enumerate() {
-            let d: f64 = c
-                .iter()
-                .zip(x)
-                .map(|(a, b)| ((a - b) as f64).powi(2))
-                .sum();
+            let d: f64 = c.iter().zip(x).map(|(a, b)| ((a - b) as f64).powi(2)).sum();
             if d < best.1 {
                 best = (i, d);
             }
@@ -196,7 +197,8 @@ pub fn silhouette(points: &Points, labels: &[usize], cap: usize) -> Result<f64, 
     }
     let targets = Array1::from_iter(idx.iter().map(|&i| labels[i]));
     let ds = DatasetBase::new(to_array(&sub), targets);
-    ds.silhouette_score().map_err(|e| format!("silhouette: {e}"))
+    ds.silhouette_score()
+        .map_err(|e| format!("silhouette: {e}"))
 }
 
 /// Cluster `points` (rows) with k-means; `seed` fixes the restarts.
@@ -266,7 +268,12 @@ mod tests {
 
     #[test]
     fn separable_blobs_are_recovered_and_k_is_chosen() {
-        let centres = [[0.0, 0.0, 0.0], [5.0, 0.0, 0.0], [0.0, 5.0, 0.0], [0.0, 0.0, 5.0]];
+        let centres = [
+            [0.0, 0.0, 0.0],
+            [5.0, 0.0, 0.0],
+            [0.0, 5.0, 0.0],
+            [0.0, 0.0, 5.0],
+        ];
         let (p, truth) = blobs(&centres, 60, 0.5, 7);
         let cl = cluster(&p, ClusterChoice::Auto { min: 2, max: 7 }, 1).unwrap();
         assert_eq!(cl.k, 4, "silhouettes {:?}", cl.silhouette);
@@ -292,10 +299,20 @@ mod tests {
         assert!(cl.labels.iter().all(|&l| l == 0));
         let mut two = vec![vec![0.0f32; 2]; 10];
         two.extend(vec![vec![1.0f32, 1.0]; 10]);
-        let cl = cluster(&Points::from_rows(&two), ClusterChoice::Auto { min: 2, max: 8 }, 0).unwrap();
+        let cl = cluster(
+            &Points::from_rows(&two),
+            ClusterChoice::Auto { min: 2, max: 8 },
+            0,
+        )
+        .unwrap();
         assert_eq!(cl.k, 2);
         assert_ne!(cl.labels[0], cl.labels[10]);
         assert!("0".parse::<ClusterChoice>().is_err());
-        assert!("many".parse::<ClusterChoice>().unwrap_err().contains("auto"));
+        assert!(
+            "many"
+                .parse::<ClusterChoice>()
+                .unwrap_err()
+                .contains("auto")
+        );
     }
 }

@@ -141,13 +141,28 @@ impl AnalysisFile {
                     || st.heat.brakes.len() != cells
                     || st.heat.mean_norm.len() != cells
                 {
-                    return Err(format!("{}: cell maps do not match {}x{}", st.label, st.heat.rows, st.heat.cols));
+                    return Err(format!(
+                        "{}: cell maps do not match {}x{}",
+                        st.label, st.heat.rows, st.heat.cols
+                    ));
                 }
                 if st.clusters.len() != st.clustering.k {
-                    return Err(format!("{}: {} cluster summaries for k = {}", st.label, st.clusters.len(), st.clustering.k));
+                    return Err(format!(
+                        "{}: {} cluster summaries for k = {}",
+                        st.label,
+                        st.clusters.len(),
+                        st.clustering.k
+                    ));
                 }
-                if let Some(s) = st.samples.iter().find(|s| s.cluster as usize >= st.clustering.k) {
-                    return Err(format!("{}: sample in cluster {} of {}", st.label, s.cluster, st.clustering.k));
+                if let Some(s) = st
+                    .samples
+                    .iter()
+                    .find(|s| s.cluster as usize >= st.clustering.k)
+                {
+                    return Err(format!(
+                        "{}: sample in cluster {} of {}",
+                        st.label, s.cluster, st.clustering.k
+                    ));
                 }
             }
         }
@@ -164,7 +179,8 @@ impl AnalysisFile {
             source: e,
         })?;
         let path = dir.join(ANALYSIS_FILE);
-        let mut bytes = serde_json::to_vec(self).map_err(|e| AnalysisError::Compute(e.to_string()))?;
+        let mut bytes =
+            serde_json::to_vec(self).map_err(|e| AnalysisError::Compute(e.to_string()))?;
         bytes.push(b'\n');
         let write = |name: &str, text: &str| -> Result<(), AnalysisError> {
             let p = dir.join(name);
@@ -202,9 +218,24 @@ impl AnalysisFile {
                     let _ = writeln!(
                         s,
                         "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
-                        x.episode, x.t, x.slot, x.row, x.col, x.braked as u8, x.other_braked as u8,
-                        x.listeners, x.listener_brakes, x.comm_norm, x.hidden_norm, x.comm[0],
-                        x.comm[1], x.comm[2], x.hidden[0], x.hidden[1], x.hidden[2], x.cluster
+                        x.episode,
+                        x.t,
+                        x.slot,
+                        x.row,
+                        x.col,
+                        x.braked as u8,
+                        x.other_braked as u8,
+                        x.listeners,
+                        x.listener_brakes,
+                        x.comm_norm,
+                        x.hidden_norm,
+                        x.comm[0],
+                        x.comm[1],
+                        x.comm[2],
+                        x.hidden[0],
+                        x.hidden[1],
+                        x.hidden[2],
+                        x.cluster
                     );
                 }
                 out.push((file.to_string(), s));
@@ -218,9 +249,18 @@ impl AnalysisFile {
                     let _ = writeln!(
                         clusters,
                         "{},{},{},{},{},{},{},{},{},{},{},{}",
-                        st.label, c.id, c.size, c.mean_norm, c.silent_fraction, c.centre[0],
-                        c.centre[1], c.emitter_brake_rate, c.other_brake_rate, c.listeners,
-                        c.listener_brake_rate, top.join(" ")
+                        st.label,
+                        c.id,
+                        c.size,
+                        c.mean_norm,
+                        c.silent_fraction,
+                        c.centre[0],
+                        c.centre[1],
+                        c.emitter_brake_rate,
+                        c.other_brake_rate,
+                        c.listeners,
+                        c.listener_brake_rate,
+                        top.join(" ")
                     );
                 }
                 let h = &st.heat;
@@ -244,8 +284,19 @@ impl AnalysisFile {
                     }
                 }
                 for (space, p) in [("comm", &st.comm_pca), ("hidden", &st.hidden_pca)] {
-                    for (i, (v, r)) in p.explained_variance.iter().zip(&p.explained_ratio).enumerate() {
-                        let _ = writeln!(pca_csv, "{},{space},{},{v},{r},{:?}", st.label, i + 1, p.method);
+                    for (i, (v, r)) in p
+                        .explained_variance
+                        .iter()
+                        .zip(&p.explained_ratio)
+                        .enumerate()
+                    {
+                        let _ = writeln!(
+                            pca_csv,
+                            "{},{space},{},{v},{r},{:?}",
+                            st.label,
+                            i + 1,
+                            p.method
+                        );
                     }
                 }
             }
@@ -262,8 +313,19 @@ impl AnalysisFile {
                 );
             }
             out.push(("levers.csv".into(), s));
-            for (i, (v, r)) in l.pca.explained_variance.iter().zip(&l.pca.explained_ratio).enumerate() {
-                let _ = writeln!(pca_csv, "levers,hidden,{},{v},{r},{:?}", i + 1, l.pca.method);
+            for (i, (v, r)) in l
+                .pca
+                .explained_variance
+                .iter()
+                .zip(&l.pca.explained_ratio)
+                .enumerate()
+            {
+                let _ = writeln!(
+                    pca_csv,
+                    "levers,hidden,{},{v},{r},{:?}",
+                    i + 1,
+                    l.pca.method
+                );
             }
         }
         out.push(("pca.csv".into(), pca_csv));

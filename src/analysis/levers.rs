@@ -94,7 +94,10 @@ pub fn build_lever_study(records: &[EpisodeRecord]) -> Result<LeverStudy, String
         let ids: Vec<Option<u32>> = f.agents.iter().map(|a| parse_id(&a.label)).collect();
         for (a, id) in f.agents.iter().zip(&ids) {
             let Some(id) = *id else {
-                return Err(format!("game {gi}: agent label `{}` carries no ID", a.label));
+                return Err(format!(
+                    "game {gi}: agent label `{}` carries no ID",
+                    a.label
+                ));
             };
             let mut v: Vec<f32> = a.messages.iter().flatten().copied().collect();
             v.extend_from_slice(&a.hidden);
@@ -124,9 +127,18 @@ pub fn build_lever_study(records: &[EpisodeRecord]) -> Result<LeverStudy, String
     }
     let ids: Vec<f64> = samples.iter().map(|s| s.id as f64).collect();
     let rk: Vec<f64> = samples.iter().map(|s| s.rank as f64).collect();
-    let coord = |c: usize| samples.iter().map(|s| s.coords[c] as f64).collect::<Vec<_>>();
-    let spearman_id = (0..pr.axes.len()).map(|c| spearman(&coord(c), &ids)).collect();
-    let spearman_rank = (0..pr.axes.len()).map(|c| spearman(&coord(c), &rk)).collect();
+    let coord = |c: usize| {
+        samples
+            .iter()
+            .map(|s| s.coords[c] as f64)
+            .collect::<Vec<_>>()
+    };
+    let spearman_id = (0..pr.axes.len())
+        .map(|c| spearman(&coord(c), &ids))
+        .collect();
+    let spearman_rank = (0..pr.axes.len())
+        .map(|c| spearman(&coord(c), &rk))
+        .collect();
     Ok(LeverStudy {
         games: records.len(),
         dims: d,

@@ -197,9 +197,7 @@ fn linfa_axes(points: &Points, k: usize) -> Result<Vec<Vec<f64>>, String> {
     // without letting the default hook print a backtrace over the user's terminal.
     let hook = std::panic::take_hook();
     std::panic::set_hook(Box::new(|_| {}));
-    let fitted = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
-        Pca::params(k).fit(&ds)
-    }));
+    let fitted = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| Pca::params(k).fit(&ds)));
     std::panic::set_hook(hook);
     let fitted = fitted
         .map_err(|_| "linfa-reduction panicked (LOBPCG on ill-conditioned data)".to_string())?
@@ -286,11 +284,7 @@ pub fn pca(points: &Points, k: usize) -> Projection {
                 / n1
         })
         .collect();
-    proj.explained_ratio = proj
-        .explained_variance
-        .iter()
-        .map(|v| v / total)
-        .collect();
+    proj.explained_ratio = proj.explained_variance.iter().map(|v| v / total).collect();
     proj.axes = axes
         .iter()
         .map(|a| a.iter().map(|&x| x as f32).collect())
@@ -342,7 +336,8 @@ mod tests {
             let b: f32 = rng.random_range(-1.0..1.0);
             let row: Vec<f32> = (0..d)
                 .map(|j| {
-                    a * (j as f32 * 0.3).cos() + b * (j as f32 * 0.7).sin()
+                    a * (j as f32 * 0.3).cos()
+                        + b * (j as f32 * 0.7).sin()
                         + 0.05 * rng.random_range(-1.0f32..1.0)
                 })
                 .collect();
@@ -386,7 +381,10 @@ mod tests {
         assert_eq!(pr.method, PcaMethod::Eigen);
         assert!((pr.explained_ratio[0] - 1.0).abs() < 1e-9);
         // One sample, and no samples.
-        assert_eq!(pca(&Points::from_rows(&[vec![1.0f32, 2.0]]), 2).method, PcaMethod::NoVariance);
+        assert_eq!(
+            pca(&Points::from_rows(&[vec![1.0f32, 2.0]]), 2).method,
+            PcaMethod::NoVariance
+        );
         assert_eq!(pca(&Points::new(3), 2).method, PcaMethod::NoVariance);
         // Fewer samples than dimensions.
         let pr = pca(&noisy(6, 20, 1), 3);

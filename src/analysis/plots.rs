@@ -61,14 +61,15 @@ fn bounds(pts: impl Iterator<Item = (f32, f32)>) -> ((f32, f32), (f32, f32)) {
     (pad(x0, x1), pad(y0, y1))
 }
 
-fn scatter(
-    path: &Path,
-    title: &str,
-    st: &Study,
-    hidden: bool,
-) -> DrawResult<()> {
+fn scatter(path: &Path, title: &str, st: &Study, hidden: bool) -> DrawResult<()> {
     let proj = if hidden { &st.hidden_pca } else { &st.comm_pca };
-    let xy = |s: &super::study::Sample| if hidden { (s.hidden[0], s.hidden[1]) } else { (s.comm[0], s.comm[1]) };
+    let xy = |s: &super::study::Sample| {
+        if hidden {
+            (s.hidden[0], s.hidden[1])
+        } else {
+            (s.comm[0], s.comm[1])
+        }
+    };
     let ((x0, x1), (y0, y1)) = bounds(st.samples.iter().map(xy));
     let root = SVGBackend::new(path, (720, 560)).into_drawing_area();
     root.fill(&WHITE).map_err(e)?;
@@ -146,8 +147,11 @@ fn draw_layout(root: &DrawingArea<SVGBackend<'_>, Shift>, layout: &[String]) -> 
             let rect = cell_rect(r as i16 + 1, c as i16 + 1);
             root.draw(&Rectangle::new(rect, fill.filled())).map_err(e)?;
             if ch == '#' || ch == 's' {
-                root.draw(&Rectangle::new(rect, RGBColor(200, 200, 200).stroke_width(1)))
-                    .map_err(e)?;
+                root.draw(&Rectangle::new(
+                    rect,
+                    RGBColor(200, 200, 200).stroke_width(1),
+                ))
+                .map_err(e)?;
             }
         }
     }
@@ -181,7 +185,11 @@ fn heat(
     for r in 0..h.rows {
         for c in 0..h.cols {
             if let Some(v) = values[r * h.cols + c] {
-                let a = if max > min { ((v - min) / (max - min)) as f64 } else { 1.0 };
+                let a = if max > min {
+                    ((v - min) / (max - min)) as f64
+                } else {
+                    1.0
+                };
                 let rect = cell_rect(r as i16 + 1, c as i16 + 1);
                 root.draw(&Rectangle::new(rect, hot.mix(0.05 + 0.95 * a).filled()))
                     .map_err(e)?;
@@ -218,8 +226,12 @@ fn probe_locations(path: &Path, t: &TrafficAnalysis) -> DrawResult<()> {
         for cc in c.cells.iter().take(6) {
             let [(x, y), _] = cell_rect(cc.row, cc.col);
             let r = 4.0 + 8.0 * (cc.count as f64 / max).sqrt();
-            root.draw(&Circle::new((x + CELL / 2, y + CELL / 2), r as i32, col.stroke_width(3)))
-                .map_err(e)?;
+            root.draw(&Circle::new(
+                (x + CELL / 2, y + CELL / 2),
+                r as i32,
+                col.stroke_width(3),
+            ))
+            .map_err(e)?;
         }
         for cc in c.other_brake_cells.iter().take(4) {
             let [(x, y), _] = cell_rect(cc.row, cc.col);
@@ -262,12 +274,18 @@ fn lever_pca(path: &Path, l: &LeverStudy) -> DrawResult<()> {
             .iter()
             .map(|s| s.coords[c])
             .fold((f32::MAX, f32::MIN), |(a, b), v| (a.min(v), b.max(v)));
-        if lo > hi { -1.0..1.0 } else { lo..hi.max(lo + 1e-3) }
+        if lo > hi {
+            -1.0..1.0
+        } else {
+            lo..hi.max(lo + 1e-3)
+        }
     };
     let rho = l.spearman_id.first().copied().unwrap_or(0.0);
     let mut chart = ChartBuilder::on(&root)
         .caption(
-            format!("Lever agents' hidden states, 3-D PCA, shaded by ID (Spearman PC1-ID {rho:.2})"),
+            format!(
+                "Lever agents' hidden states, 3-D PCA, shaded by ID (Spearman PC1-ID {rho:.2})"
+            ),
             ("sans-serif", 16),
         )
         .margin(20)
@@ -284,7 +302,11 @@ fn lever_pca(path: &Path, l: &LeverStudy) -> DrawResult<()> {
     chart
         .draw_series(l.samples.iter().map(|s| {
             let a = s.id as f64 / max_id;
-            let c = RGBColor((30.0 + 200.0 * a) as u8, (60.0 * (1.0 - a)) as u8, (230.0 * (1.0 - a)) as u8);
+            let c = RGBColor(
+                (30.0 + 200.0 * a) as u8,
+                (60.0 * (1.0 - a)) as u8,
+                (230.0 * (1.0 - a)) as u8,
+            );
             Circle::new((s.coords[0], s.coords[1], s.coords[2]), 2, c.filled())
         }))
         .map_err(e)?;
@@ -304,14 +326,32 @@ pub fn write_plots(a: &AnalysisFile, dir: &Path) -> Result<Vec<PathBuf>, String>
     if let Some(t) = &a.traffic {
         let run = &a.run;
         go("fig3-left-comm-pca.svg", &|p| {
-            scatter(p, &format!("Communication vectors c~ = C h, {run}"), &t.main, false)
+            scatter(
+                p,
+                &format!("Communication vectors c~ = C h, {run}"),
+                &t.main,
+                false,
+            )
         })?;
         go("fig3-right-hidden-pca.svg", &|p| {
-            scatter(p, &format!("Hidden states h (colours: c~ clusters), {run}"), &t.main, true)
+            scatter(
+                p,
+                &format!("Hidden states h (colours: c~ clusters), {run}"),
+                &t.main,
+                true,
+            )
         })?;
-        go("fig3-middle-probe-locations.svg", &|p| probe_locations(p, t))?;
+        go("fig3-middle-probe-locations.svg", &|p| {
+            probe_locations(p, t)
+        })?;
         go("fig6-left-comm-norm.svg", &|p| {
-            heat(p, "Mean norm of communication vectors", t, &t.main.heat.mean_norm, RGBColor(20, 60, 200))
+            heat(
+                p,
+                "Mean norm of communication vectors",
+                t,
+                &t.main.heat.mean_norm,
+                RGBColor(20, 60, 200),
+            )
         })?;
         let rates: Vec<Option<f32>> = (0..t.main.heat.visits.len())
             .map(|i| t.main.heat.brake_rate(i))

@@ -2,13 +2,15 @@
 //! [`AnalysisFile`] (traffic: main study and two-car probe; levers: the Fig. 4 study).
 
 use super::cluster::ClusterChoice;
-use super::file::{AnalysisError, AnalysisFile, AnalysisSettings, TrafficAnalysis, ANALYSIS_FORMAT_VERSION};
+use super::file::{
+    ANALYSIS_FORMAT_VERSION, AnalysisError, AnalysisFile, AnalysisSettings, TrafficAnalysis,
+};
 use super::levers::build_lever_study;
-use super::record::{record_episodes, EpisodeRecord};
-use super::study::{build_study, Fit, Study};
+use super::record::{EpisodeRecord, record_episodes};
+use super::study::{Fit, Study, build_study};
+use crate::train::Trainer;
 use crate::train::config::TaskConfig;
 use crate::train::trainer::validate_task;
-use crate::train::Trainer;
 
 /// What to analyse; the defaults are the CLI's.
 #[derive(Clone, Debug)]
@@ -55,7 +57,12 @@ fn with_task(src: &Trainer, task: TaskConfig, threads: usize) -> Result<Trainer,
     cfg.task = task;
     let mut t = Trainer::new(cfg, threads).map_err(|e| e.to_string())?;
     let (a, b) = (&src.model.params, &t.model.params);
-    if a.names() != b.names() || a.values().iter().zip(b.values()).any(|(x, y)| x.shape() != y.shape()) {
+    if a.names() != b.names()
+        || a.values()
+            .iter()
+            .zip(b.values())
+            .any(|(x, y)| x.shape() != y.shape())
+    {
         return Err("this model's weights depend on the number of agents (fully-connected)".into());
     }
     t.model.params = src.model.params.clone();
@@ -97,12 +104,18 @@ fn describe_model(tr: &Trainer) -> String {
         name(serde_json::to_value(c.module).unwrap_or_default()),
         c.hidden,
         c.hops,
-        c.comm_range.map(|r| format!(", range {r}")).unwrap_or_default()
+        c.comm_range
+            .map(|r| format!(", range {r}"))
+            .unwrap_or_default()
     )
 }
 
 /// Analyse the trainer's current policy.
-pub fn analyze(tr: &Trainer, run: &str, opts: &AnalyzeOptions) -> Result<AnalysisFile, AnalysisError> {
+pub fn analyze(
+    tr: &Trainer,
+    run: &str,
+    opts: &AnalyzeOptions,
+) -> Result<AnalysisFile, AnalysisError> {
     let err = AnalysisError::Compute;
     let mut file = AnalysisFile {
         format_version: ANALYSIS_FORMAT_VERSION,
@@ -219,7 +232,13 @@ fn probe(
     let mut t = tc.clone();
     t.n_max = 2;
     let two = with_task(tr, TaskConfig::Traffic(t), opts.threads)?;
-    let mut recs = record_episodes(&two, opts.probe_episodes, opts.eval_seed + 1, opts.hardness, &[]);
+    let mut recs = record_episodes(
+        &two,
+        opts.probe_episodes,
+        opts.eval_seed + 1,
+        opts.hardness,
+        &[],
+    );
     // Keep only the steps where one of the two braked.
     for r in &mut recs {
         for f in &mut r.frames {
@@ -233,5 +252,13 @@ fn probe(
         }
     }
     let cv = |i: usize, m: &[f32]| two.model.communication_vector(i, m);
-    build_study("probe (2 cars, braking steps)", 2, &recs, dims, hop, &cv, Fit::Reuse(main))
+    build_study(
+        "probe (2 cars, braking steps)",
+        2,
+        &recs,
+        dims,
+        hop,
+        &cv,
+        Fit::Reuse(main),
+    )
 }

@@ -263,7 +263,11 @@ fn top_cells(map: &std::collections::BTreeMap<(i16, i16), u32>, n: usize) -> Vec
         .iter()
         .map(|(&(row, col), &count)| CellCount { row, col, count })
         .collect();
-    v.sort_by(|a, b| b.count.cmp(&a.count).then((a.row, a.col).cmp(&(b.row, b.col))));
+    v.sort_by(|a, b| {
+        b.count
+            .cmp(&a.count)
+            .then((a.row, a.col).cmp(&(b.row, b.col)))
+    });
     v.truncate(n);
     v
 }
@@ -310,7 +314,9 @@ pub fn build_study(
         }
         Fit::Reuse(main) => {
             if main.comm_pca.dims != g.comm.d || main.hidden_pca.dims != g.hidden.d {
-                return Err(format!("{label}: vectors differ in size from the main study's"));
+                return Err(format!(
+                    "{label}: vectors differ in size from the main study's"
+                ));
             }
             let mut cl = main.clustering.clone();
             cl.labels = (0..g.comm.n)
@@ -323,7 +329,11 @@ pub fn build_study(
         }
     };
     let comm_max = g.samples.iter().map(|s| s.comm_norm).fold(0.0f32, f32::max);
-    let hidden_max = g.samples.iter().map(|s| s.hidden_norm).fold(0.0f32, f32::max);
+    let hidden_max = g
+        .samples
+        .iter()
+        .map(|s| s.hidden_norm)
+        .fold(0.0f32, f32::max);
     let n = g.samples.len();
     for (i, s) in g.samples.iter_mut().enumerate() {
         let c: Vec<f32> = g.comm.row(i).iter().map(|&x| x as f32).collect();
@@ -353,8 +363,11 @@ pub fn build_study(
         threshold: SILENT_FRACTION,
         comm_max_norm: comm_max,
         hidden_max_norm: hidden_max,
-        comm_silent_fraction: g.samples.iter().filter(|s| silent(s.comm_norm, comm_max)).count()
-            as f32
+        comm_silent_fraction: g
+            .samples
+            .iter()
+            .filter(|s| silent(s.comm_norm, comm_max))
+            .count() as f32
             / n as f32,
         hidden_silent_fraction: g
             .samples
@@ -370,7 +383,9 @@ pub fn build_study(
     };
     let mut clusters = Vec::new();
     for id in 0..clustering.k {
-        let idx: Vec<usize> = (0..n).filter(|&i| g.samples[i].cluster as usize == id).collect();
+        let idx: Vec<usize> = (0..n)
+            .filter(|&i| g.samples[i].cluster as usize == id)
+            .collect();
         let size = idx.len();
         let mut cells = std::collections::BTreeMap::new();
         let mut other_cells = std::collections::BTreeMap::new();
@@ -392,11 +407,21 @@ pub fn build_study(
             cx += s.comm[0] as f64;
             cy += s.comm[1] as f64;
         }
-        let per = |x: usize| if size > 0 { x as f32 / size as f32 } else { 0.0 };
+        let per = |x: usize| {
+            if size > 0 {
+                x as f32 / size as f32
+            } else {
+                0.0
+            }
+        };
         clusters.push(ClusterSummary {
             id,
             size,
-            mean_norm: if size > 0 { (norm_sum / size as f64) as f32 } else { 0.0 },
+            mean_norm: if size > 0 {
+                (norm_sum / size as f64) as f32
+            } else {
+                0.0
+            },
             silent_fraction: per(silent_n),
             centre: if size > 0 {
                 [(cx / size as f64) as f32, (cy / size as f64) as f32]
@@ -459,7 +484,13 @@ mod tests {
     use super::*;
     use crate::analysis::record::{AgentFrame, Frame};
 
-    fn agent(slot: usize, pos: (i32, i32), brake: bool, msg: Vec<f32>, hears: Vec<usize>) -> AgentFrame {
+    fn agent(
+        slot: usize,
+        pos: (i32, i32),
+        brake: bool,
+        msg: Vec<f32>,
+        hears: Vec<usize>,
+    ) -> AgentFrame {
         AgentFrame {
             slot,
             alive: true,
@@ -542,8 +573,22 @@ mod tests {
         // whose cell is recorded.
         let c = &st.clusters[loud.cluster as usize];
         assert_eq!(c.size, 1);
-        assert_eq!(c.cells, vec![CellCount { row: 2, col: 3, count: 1 }]);
-        assert_eq!(c.other_brake_cells, vec![CellCount { row: 4, col: 4, count: 1 }]);
+        assert_eq!(
+            c.cells,
+            vec![CellCount {
+                row: 2,
+                col: 3,
+                count: 1
+            }]
+        );
+        assert_eq!(
+            c.other_brake_cells,
+            vec![CellCount {
+                row: 4,
+                col: 4,
+                count: 1
+            }]
+        );
         assert_eq!(c.listener_brake_rate, 1.0);
         let quiet = &st.clusters[1 - loud.cluster as usize];
         assert_eq!((quiet.size, quiet.listener_brake_rate), (3, 0.0));

@@ -59,7 +59,11 @@ fn study_text(out: &mut String, st: &Study) {
         out,
         "  k-means: k = {} (silhouette {}); braking rate {:.1}% of car-steps, {:.1}% of listener-steps",
         st.clustering.k,
-        if sil.is_empty() { "-".into() } else { sil.join(" ") },
+        if sil.is_empty() {
+            "-".into()
+        } else {
+            sil.join(" ")
+        },
         st.brake_rate * 100.0,
         st.listener_brake_rate * 100.0
     );
@@ -121,7 +125,11 @@ pub fn summary(a: &AnalysisFile) -> String {
             l.pca.ratio_label()
         );
         let _ = writeln!(out, "  Spearman with the agent ID: {}", rho(&l.spearman_id));
-        let _ = writeln!(out, "  Spearman with the in-game rank: {}", rho(&l.spearman_rank));
+        let _ = writeln!(
+            out,
+            "  Spearman with the in-game rank: {}",
+            rho(&l.spearman_rank)
+        );
     }
     out
 }

@@ -298,13 +298,15 @@ pub fn analyze(dir: &Path, a: &AnalyzeArgs) -> Result<()> {
     if a.episodes == Some(0) {
         bail!("--episodes must be at least 1");
     }
-    let run = RunDir::resolve(dir, &a.run).with_context(|| format!("cannot open run `{}`", a.run))?;
+    let run =
+        RunDir::resolve(dir, &a.run).with_context(|| format!("cannot open run `{}`", a.run))?;
     let path = analysis_path(run.path());
     let file = if a.show {
         AnalysisFile::load(&path).context("cannot read the saved analysis")?
     } else {
         let t = threads(a.threads);
-        let s = Session::open(dir, &a.run, t).with_context(|| format!("cannot open run `{}`", a.run))?;
+        let s = Session::open(dir, &a.run, t)
+            .with_context(|| format!("cannot open run `{}`", a.run))?;
         let opts = AnalyzeOptions {
             episodes: a.episodes,
             agents: a.agents,

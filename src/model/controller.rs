@@ -258,7 +258,13 @@ impl Controller {
         if message.len() != cb.nrows() {
             return None;
         }
-        Some(message.iter().zip(cb.as_slice()).map(|(m, b)| m - b).collect())
+        Some(
+            message
+                .iter()
+                .zip(cb.as_slice())
+                .map(|(m, b)| m - b)
+                .collect(),
+        )
     }
 
     fn act(&self, g: &mut Graph, x: Var) -> Var {

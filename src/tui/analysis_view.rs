@@ -140,7 +140,8 @@ impl AnalysisView {
                 let mut by_band = vec![Vec::new(); LEVER_BANDS];
                 let mut by_band_pc3 = vec![Vec::new(); LEVER_BANDS];
                 for s in &l.samples {
-                    let b = ((s.id as usize * LEVER_BANDS) / (max_id as usize + 1)).min(LEVER_BANDS - 1);
+                    let b = ((s.id as usize * LEVER_BANDS) / (max_id as usize + 1))
+                        .min(LEVER_BANDS - 1);
                     by_band[b].push((s.coords[0] as f64, s.coords[1] as f64));
                     by_band_pc3[b].push((s.coords[0] as f64, s.coords[2] as f64));
                 }

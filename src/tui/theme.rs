@@ -51,7 +51,8 @@ pub fn cell(style: CellStyle, flash: bool) -> Style {
 
 /// A c~ cluster's colour (the same RGB as the exported figures).
 pub fn cluster(id: usize) -> Color {
-    let (r, g, b) = crate::analysis::plots::CLUSTER_RGB[id % crate::analysis::plots::CLUSTER_RGB.len()];
+    let (r, g, b) =
+        crate::analysis::plots::CLUSTER_RGB[id % crate::analysis::plots::CLUSTER_RGB.len()];
     Color::Rgb(r, g, b)
 }
 
@@ -59,5 +60,9 @@ pub fn cluster(id: usize) -> Color {
 /// to red (high), as in the Fig. 4 export.
 pub fn id_band(b: usize) -> Color {
     let a = b as f32 / (crate::tui::analysis_view::LEVER_BANDS - 1) as f32;
-    Color::Rgb((30.0 + 200.0 * a) as u8, (60.0 + 40.0 * (1.0 - a)) as u8, (230.0 * (1.0 - a) + 20.0) as u8)
+    Color::Rgb(
+        (30.0 + 200.0 * a) as u8,
+        (60.0 + 40.0 * (1.0 - a)) as u8,
+        (230.0 * (1.0 - a) + 20.0) as u8,
+    )
 }

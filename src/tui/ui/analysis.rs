@@ -22,7 +22,9 @@ pub fn render(app: &App, f: &mut Frame, area: Rect) {
             Line::styled("No analysis loaded.", theme::TITLE),
             Line::raw(""),
             Line::raw("Select a run in the Runs view (3) and press a to open its saved analysis,"),
-            Line::raw("or create one with:  commnet analyze RUN [--episodes N] [--clusters K|auto]"),
+            Line::raw(
+                "or create one with:  commnet analyze RUN [--episodes N] [--clusters K|auto]",
+            ),
         ];
         f.render_widget(
             Paragraph::new(lines).block(Block::default().borders(Borders::ALL).title(" analysis ")),
@@ -34,7 +36,10 @@ pub fn render(app: &App, f: &mut Frame, area: Rect) {
         Ok(file) => file,
         Err(e) => {
             let lines = vec![
-                Line::styled(format!("The analysis of {} cannot be shown:", v.run), theme::BAD),
+                Line::styled(
+                    format!("The analysis of {} cannot be shown:", v.run),
+                    theme::BAD,
+                ),
                 Line::raw(""),
                 Line::raw(e.clone()),
                 Line::raw(""),
@@ -145,8 +150,17 @@ fn pct(x: f32) -> String {
 
 fn cluster_table(v: &AnalysisView, st: &Study, f: &mut Frame, area: Rect) {
     let s = &st.silence;
-    let header = Row::new(vec!["", "size", "|c~|", "silent", "brakes", "others", "listen", "emitted at"])
-        .style(theme::TITLE);
+    let header = Row::new(vec![
+        "",
+        "size",
+        "|c~|",
+        "silent",
+        "brakes",
+        "others",
+        "listen",
+        "emitted at",
+    ])
+    .style(theme::TITLE);
     let mut rows: Vec<Row> = st
         .clusters
         .iter()
@@ -206,9 +220,10 @@ fn cluster_table(v: &AnalysisView, st: &Study, f: &mut Frame, area: Rect) {
         Layout::vertical([Constraint::Min(3), Constraint::Length(3)]).areas(area);
     f.render_widget(
         Table::new(rows, widths).header(header).block(
-            Block::default()
-                .borders(Borders::ALL)
-                .title(format!(" {}: {}, k = {} ", v.run, st.label, st.clustering.k)),
+            Block::default().borders(Borders::ALL).title(format!(
+                " {}: {}, k = {} ",
+                v.run, st.label, st.clustering.k
+            )),
         ),
         t_area,
     );
@@ -284,10 +299,17 @@ fn heat_map(v: &AnalysisView, st: &Study, f: &mut Frame, area: Rect) {
             let road = layout.get(r).and_then(|l| l.get(c)).copied().unwrap_or('.');
             match vals[r * h.cols + c] {
                 Some(x) => {
-                    let a = if max > min { (x - min) / (max - min) } else { 1.0 };
+                    let a = if max > min {
+                        (x - min) / (max - min)
+                    } else {
+                        1.0
+                    };
                     // Glyph density as well as colour, so the map reads without colours too.
                     let glyph = ["░░", "▒▒", "▓▓", "██"][((a * 4.0) as usize).min(3)];
-                    spans.push(Span::styled(glyph, Style::new().fg(shade(hi, 0.3 + 0.7 * a))));
+                    spans.push(Span::styled(
+                        glyph,
+                        Style::new().fg(shade(hi, 0.3 + 0.7 * a)),
+                    ));
                 }
                 None if road != '.' => spans.push(Span::styled("··", theme::DIM)),
                 None => spans.push(Span::raw("  ")),
@@ -338,11 +360,24 @@ fn levers(v: &AnalysisView, l: &crate::analysis::levers::LeverStudy, f: &mut Fra
         ),
         plot,
     );
-    let rho = |xs: &[f64]| xs.iter().map(|r| format!("{r:+6.2}")).collect::<Vec<_>>().join(" ");
+    let rho = |xs: &[f64]| {
+        xs.iter()
+            .map(|r| format!("{r:+6.2}"))
+            .collect::<Vec<_>>()
+            .join(" ")
+    };
     let mut lines = vec![
         Line::styled(format!("{}", v.run), theme::TITLE),
-        Line::raw(format!("{} games, {:.1}% all levers distinct", l.games, l.success_rate * 100.0)),
-        Line::raw(format!("{} agents, hidden states of {} dims", l.samples.len(), l.dims)),
+        Line::raw(format!(
+            "{} games, {:.1}% all levers distinct",
+            l.games,
+            l.success_rate * 100.0
+        )),
+        Line::raw(format!(
+            "{} agents, hidden states of {} dims",
+            l.samples.len(),
+            l.dims
+        )),
         Line::raw(""),
         Line::styled("Spearman rank correlation", theme::TITLE),
         Line::styled("                  PC1    PC2    PC3", theme::DIM),
@@ -355,7 +390,11 @@ fn levers(v: &AnalysisView, l: &crate::analysis::levers::LeverStudy, f: &mut Fra
     for b in 0..LEVER_BANDS {
         lines.push(Line::from(vec![
             Span::styled("██ ", Style::new().fg(theme::id_band(b))),
-            Span::raw(format!("IDs {}..{}", b * band, ((b + 1) * band).min(p.max_id as usize + 1) - 1)),
+            Span::raw(format!(
+                "IDs {}..{}",
+                b * band,
+                ((b + 1) * band).min(p.max_id as usize + 1) - 1
+            )),
         ]));
     }
     f.render_widget(

@@ -44,8 +44,12 @@ pub fn render(f: &mut Frame, area: Rect) {
         Line::raw("  a             open the run's saved analysis (commnet analyze RUN makes one)"),
         Line::raw(""),
         Line::styled("  Analysis", theme::TAB_ACTIVE),
-        Line::raw("  ↑ / ↓         highlight a c~ cluster in both PCA plots and map where it is emitted"),
-        Line::raw("  m             map: emitting cells / mean |c~| per cell / braking rate per cell"),
+        Line::raw(
+            "  ↑ / ↓         highlight a c~ cluster in both PCA plots and map where it is emitted",
+        ),
+        Line::raw(
+            "  m             map: emitting cells / mean |c~| per cell / braking rate per cell",
+        ),
         Line::raw("  p             two-car probe (on the main axes)  z  vertical axis PC2 / PC3"),
     ];
     let r = centered(area, 96, lines.len() as u16 + 2);
