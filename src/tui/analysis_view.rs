@@ -43,6 +43,9 @@ pub struct ScatterPoints {
     pub hidden_pc3: Vec<Vec<(f64, f64)>>,
     pub comm_bounds: [(f64, f64); 3],
     pub hidden_bounds: [(f64, f64); 3],
+    /// Vectors emitted per grid cell (row-major like the study's heat maps): `[cluster][cell]`,
+    /// with every cluster together last, so the "emitted at" map needs no pass over the samples.
+    pub emitted: Vec<Vec<u32>>,
 }
 
 fn bounds(pts: impl Iterator<Item = [f32; 3]>) -> [(f64, f64); 3] {
@@ -75,9 +78,14 @@ impl ScatterPoints {
             hidden_pc3: vec![Vec::new(); k],
             comm_bounds: bounds(axes_of.samples.iter().map(|x| x.comm)),
             hidden_bounds: bounds(axes_of.samples.iter().map(|x| x.hidden)),
+            emitted: vec![vec![0; st.heat.rows * st.heat.cols]; k + 1],
         };
         for x in &st.samples {
             let c = (x.cluster as usize).min(k.saturating_sub(1));
+            if let Some(i) = st.heat.index(x.row, x.col) {
+                s.emitted[c][i] += 1;
+                s.emitted[k][i] += 1;
+            }
             s.comm[c].push((x.comm[0] as f64, x.comm[1] as f64));
             s.hidden[c].push((x.hidden[0] as f64, x.hidden[1] as f64));
             s.comm_pc3[c].push((x.comm[0] as f64, x.comm[2] as f64));

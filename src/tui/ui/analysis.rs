@@ -268,11 +268,12 @@ fn heat_map(v: &AnalysisView, st: &Study, f: &mut Frame, area: Rect) {
     let hi = match v.map {
         MapKind::Emitted => {
             let chosen = v.cluster;
-            for s in &st.samples {
-                if chosen.is_none_or(|c| c == s.cluster as usize)
-                    && let Some(i) = h.index(s.row, s.col)
-                {
-                    *vals[i].get_or_insert(0.0) += 1.0;
+            let counts = v
+                .points()
+                .and_then(|p| p.emitted.get(chosen.unwrap_or(st.clustering.k)));
+            for (val, &n) in vals.iter_mut().zip(counts.into_iter().flatten()) {
+                if n > 0 {
+                    *val = Some(n as f32);
                 }
             }
             chosen.map_or((230, 230, 230), |c| {
