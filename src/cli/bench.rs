@@ -76,6 +76,24 @@ fn shard_input(episodes: usize) -> ShardInput {
     }
 }
 
+/// Our CommNet-MLP controller (3 passes) on the notes' shapes, seeded.
+fn bench_controller() -> Result<Controller> {
+    let cfg = ModelConfig {
+        hidden: D,
+        hops: 3,
+        ..ModelConfig::default()
+    };
+    let task = TaskShape {
+        input_dim: INPUT,
+        action_heads: vec![2],
+        n_slots: J,
+    };
+    Ok(Controller::new(
+        cfg.validate(&task)?,
+        &mut SmallRng::seed_from_u64(1),
+    ))
+}
+
 fn fwd_bwd(model: &Controller, tape: &mut Tape, scratch: &mut Scratch, s: &ShardInput) {
     commnet::nn::tensor::flush_denormals();
     tape.zero_param_grads();
@@ -177,17 +195,7 @@ fn run_only(a: &BenchArgs) -> Result<bool> {
         return Ok(true);
     }
     if let Some(n) = a.controller_only {
-        let cfg = ModelConfig {
-            hidden: D,
-            hops: 3,
-            ..ModelConfig::default()
-        };
-        let task = TaskShape {
-            input_dim: INPUT,
-            action_heads: vec![2],
-            n_slots: J,
-        };
-        let model = Controller::new(cfg.validate(&task)?, &mut SmallRng::seed_from_u64(1));
+        let model = bench_controller()?;
         let input = shard_input(B);
         let (mut tape, mut sc) = (Tape::new(), Scratch::default());
         fwd_bwd(&model, &mut tape, &mut sc, &input);
@@ -265,17 +273,7 @@ pub fn run(a: &BenchArgs) -> Result<()> {
     println!(
         "== our Controller (CommNet-MLP, 3 passes), same shapes, the input as an embedding bag of all 100 words per agent"
     );
-    let cfg = ModelConfig {
-        hidden: D,
-        hops: 3,
-        ..ModelConfig::default()
-    };
-    let task = TaskShape {
-        input_dim: INPUT,
-        action_heads: vec![2],
-        n_slots: J,
-    };
-    let model = Controller::new(cfg.validate(&task)?, &mut SmallRng::seed_from_u64(1));
+    let model = bench_controller()?;
     for &threads in &[1usize, 2] {
         let pool = rayon::ThreadPoolBuilder::new()
             .num_threads(threads)
