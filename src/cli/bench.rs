@@ -206,6 +206,19 @@ fn run_only(a: &BenchArgs) -> Result<bool> {
         report_only("controller-only", n, t.elapsed(), cpu0, tape.param_grads());
         return Ok(true);
     }
+    if let Some(n) = a.train_only {
+        let mut tr = Trainer::new(presets::load(&a.preset)?, a.threads)?;
+        tr.set_hardness(a.hardness);
+        let (eps, steps, dt) = measure(&mut tr, n)?;
+        println!(
+            "train-only: {} h = {:.1}, {} thread(s): {eps:.0} episodes/s, {steps:.0} agent-steps/s, {:.1} ms/update",
+            a.preset,
+            a.hardness,
+            a.threads,
+            dt * 1e3
+        );
+        return Ok(true);
+    }
     Ok(false)
 }
 

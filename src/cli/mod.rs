@@ -154,6 +154,15 @@ pub struct BenchArgs {
     /// Run only N single-threaded forward+backward steps of our Controller (for callgrind).
     #[arg(long, hide = true, value_name = "N")]
     pub controller_only: Option<usize>,
+    /// Run only N training updates of `--preset` at curriculum `--hardness` (for perf).
+    #[arg(long, hide = true, value_name = "N")]
+    pub train_only: Option<usize>,
+    #[arg(long, hide = true, default_value = "traffic-medium-commnet-mlp")]
+    pub preset: String,
+    #[arg(long, hide = true, default_value_t = 1.0)]
+    pub hardness: f64,
+    #[arg(long, hide = true, default_value_t = 1)]
+    pub threads: usize,
 }
 
 /// Threads to use: the flag, or every core.

@@ -1,5 +1,6 @@
 //! `nn`: tensors, reverse-mode autodiff, parameters and optimisers. Depends on nothing above it.
 
+pub mod kernel;
 pub mod optim;
 pub mod params;
 pub mod tape;

@@ -12,6 +12,7 @@
 //!
 //! Layout: one column per agent (see [`super::tensor`]).
 
+use super::kernel;
 use super::params::{ParamId, Params};
 use super::tensor::{Mat, fast_sigmoid, fast_tanh, gemm, reshape};
 
@@ -718,13 +719,11 @@ impl<'a> Graph<'a> {
         let ng = self.needs(a);
         let (v, mut out) = self.push(op, r, c, ng);
         let (nodes, values, params) = self.vals();
-        for (o, &x) in out
-            .as_mut_slice()
-            .iter_mut()
-            .zip(val(nodes, values, params, a).as_slice())
-        {
-            *o = f(x);
-        }
+        kernel::map(
+            out.as_mut_slice(),
+            val(nodes, values, params, a).as_slice(),
+            f,
+        );
         self.finish(v, out)
     }
 
@@ -1196,14 +1195,26 @@ fn backward_op(
         Op::Tanh(a) | Op::Relu(a) | Op::Sigmoid(a) => {
             if let Some((da, first)) = sink.get(a) {
                 let ys = y.as_slice();
-                let iter = da.as_mut_slice().iter_mut().zip(gs).zip(ys);
                 match node.op {
-                    Op::Tanh(_) => {
-                        iter.for_each(|((o, &gg), &yy)| put(o, gg * (1.0 - yy * yy), first))
+                    // The hottest elementwise backward: run it 16 lanes wide (kernel::zip3).
+                    Op::Tanh(_) if first => {
+                        kernel::zip3(da.as_mut_slice(), gs, ys, |_, gg, yy| gg * (1.0 - yy * yy))
                     }
-                    Op::Relu(_) => iter
+                    Op::Tanh(_) => kernel::zip3(da.as_mut_slice(), gs, ys, |o, gg, yy| {
+                        o + gg * (1.0 - yy * yy)
+                    }),
+                    Op::Relu(_) => da
+                        .as_mut_slice()
+                        .iter_mut()
+                        .zip(gs)
+                        .zip(ys)
                         .for_each(|((o, &gg), &yy)| put(o, if yy > 0.0 { gg } else { 0.0 }, first)),
-                    _ => iter.for_each(|((o, &gg), &yy)| put(o, gg * yy * (1.0 - yy), first)),
+                    _ => da
+                        .as_mut_slice()
+                        .iter_mut()
+                        .zip(gs)
+                        .zip(ys)
+                        .for_each(|((o, &gg), &yy)| put(o, gg * yy * (1.0 - yy), first)),
                 }
             }
         }

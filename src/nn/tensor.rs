@@ -62,6 +62,9 @@ pub fn gemm(c: &mut Mat, alpha: f32, a: &Mat, ta: bool, b: &Mat, tb: bool, beta:
         }
         return;
     }
+    if gemm_fast(c, alpha, a, ta, b, tb, beta, (m, k, n)) {
+        return;
+    }
     // Column-major: element (i, j) sits at i + j * nrows, so row stride 1, column stride nrows.
     let (rsa, csa) = if ta {
         (a.nrows() as isize, 1)
@@ -104,6 +107,76 @@ pub fn gemm(c: &mut Mat, alpha: f32, a: &Mat, ta: bool, b: &Mat, tb: bool, beta:
             csc,
         );
     }
+}
+
+/// The register-blocked kernel of `kernel.rs` where it applies: it wants A's columns
+/// contiguous, so a transposed A (the small weight matrix of an input gradient, W^T G) is
+/// transposed into a per-thread buffer first (2,500 floats for a 50 x 50 layer).
+#[allow(clippy::too_many_arguments)]
+fn gemm_fast(
+    c: &mut Mat,
+    alpha: f32,
+    a: &Mat,
+    ta: bool,
+    b: &Mat,
+    tb: bool,
+    beta: f32,
+    (m, k, n): (usize, usize, usize),
+) -> bool {
+    use super::kernel::{Kernel, kernel, try_gemm};
+    if kernel() != Kernel::Avx512 {
+        return false;
+    }
+    // B's element (p, j): b[p + j nrows] as given, b[j + p nrows] transposed.
+    let (rsb, csb) = if tb { (b.nrows(), 1) } else { (1, b.nrows()) };
+    let ldc = c.nrows();
+    if !ta {
+        return try_gemm(
+            m,
+            k,
+            n,
+            alpha,
+            a.as_slice(),
+            m,
+            b.as_slice(),
+            rsb,
+            csb,
+            beta,
+            c.as_mut_slice(),
+            ldc,
+        );
+    }
+    if m * k > 1 << 16 {
+        return false;
+    }
+    thread_local! {
+        static AT: std::cell::RefCell<Vec<f32>> = const { std::cell::RefCell::new(Vec::new()) };
+    }
+    AT.with_borrow_mut(|at| {
+        // a is k x m; at = a^T is m x k, column p holding row p of a.
+        at.clear();
+        at.resize(m * k, 0.0);
+        let av = a.as_slice();
+        for i in 0..m {
+            for p in 0..k {
+                at[i + p * m] = av[p + i * k];
+            }
+        }
+        try_gemm(
+            m,
+            k,
+            n,
+            alpha,
+            at,
+            m,
+            b.as_slice(),
+            rsb,
+            csb,
+            beta,
+            c.as_mut_slice(),
+            ldc,
+        )
+    })
 }
 
 /// Flush denormal floats to zero on this thread (x86-64: the FTZ and DAZ bits of MXCSR).

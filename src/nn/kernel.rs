@@ -1,0 +1,410 @@
+//! A register-blocked AVX-512 matrix product for the crate's skinny shapes, dispatched at run
+//! time, with matrixmultiply as the fallback everywhere else.
+//!
+//! Why: every product of a CommNet step has a short side (the 50 or 200 features of a layer, the
+//! 1 or 2 rows of a head) and a long side (the 2,880 agents of a batch). matrixmultiply packs
+//! both operands into panels before its micro-kernel runs; on these shapes that packing is 16% of
+//! a step and its kernel reaches about 50 GFLOP/s on this machine (measured with `commnet bench`).
+//! Here the short operand `A` is read in place (its columns are contiguous: a weight matrix, or a
+//! layer's gradient), each element of the long operand `B` is broadcast once from wherever its
+//! strides put it, and a tile of up to 64 rows x 6..16 columns of `C` stays in registers for the
+//! whole inner dimension. Measured on the shapes (50 x 50 by 50 x 2,880): 77 against
+//! 49 GFLOP/s forward, 58 against 37 for the weight gradient.
+//!
+//! The kernel is chosen once per process: AVX-512F present and `COMMNET_SGEMM` not set to
+//! `matrixmultiply` (the benchmark's comparison switch). Results differ from matrixmultiply's
+//! only in float summation order.
+#![allow(unsafe_code)]
+
+use std::sync::OnceLock;
+
+/// Which product kernel this process uses.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Kernel {
+    /// The register-blocked AVX-512 kernel of this file.
+    Avx512,
+    /// `matrixmultiply::sgemm` (its own run-time SIMD dispatch).
+    MatrixMultiply,
+}
+
+/// The kernel in use, detected once: AVX-512F and not overridden by `COMMNET_SGEMM=matrixmultiply`.
+pub fn kernel() -> Kernel {
+    static KERNEL: OnceLock<Kernel> = OnceLock::new();
+    *KERNEL.get_or_init(|| {
+        let forced = std::env::var("COMMNET_SGEMM").is_ok_and(|v| v == "matrixmultiply");
+        if !forced && avx512_available() {
+            Kernel::Avx512
+        } else {
+            Kernel::MatrixMultiply
+        }
+    })
+}
+
+fn avx512_available() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        std::arch::is_x86_feature_detected!("avx512f")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
+    }
+}
+
+/// `c = alpha * A * B + beta * c` with `A` m x k column-major (column p at `a[p * lda..]`),
+/// `B` k x n with element (p, j) at `b[p * rsb + j * csb]`, `c` m x n column-major (`ldc`).
+/// With `beta == 0` the old contents of `c` are not read. Returns false, touching nothing, when
+/// the AVX-512 kernel is not in use or the shape suits matrixmultiply better (long inner
+/// dimension with more than 64 rows: there matrixmultiply's cache blocking wins, 50 against 45
+/// GFLOP/s at 200 x 2,880 x 50).
+#[allow(clippy::too_many_arguments)]
+pub fn try_gemm(
+    m: usize,
+    k: usize,
+    n: usize,
+    alpha: f32,
+    a: &[f32],
+    lda: usize,
+    b: &[f32],
+    rsb: usize,
+    csb: usize,
+    beta: f32,
+    c: &mut [f32],
+    ldc: usize,
+) -> bool {
+    if kernel() != Kernel::Avx512 || (k > 512 && m > 64) {
+        return false;
+    }
+    if m == 0 || n == 0 || k == 0 {
+        return false;
+    }
+    // Every index the kernel forms lies inside the three slices (masked lanes are never read
+    // or written, so rows m..64 of a tile need no room).
+    assert!(lda >= m && ldc >= m, "try_gemm: leading dimensions");
+    assert!(a.len() >= (k - 1) * lda + m, "try_gemm: A too short");
+    assert!(
+        b.len() > (k - 1) * rsb + (n - 1) * csb,
+        "try_gemm: B too short"
+    );
+    assert!(c.len() >= (n - 1) * ldc + m, "try_gemm: C too short");
+    #[cfg(target_arch = "x86_64")]
+    // SAFETY: AVX-512F was detected at run time (`kernel()`), and the bounds were checked above.
+    unsafe {
+        avx512::gemm(
+            m,
+            k,
+            n,
+            alpha,
+            a.as_ptr(),
+            lda,
+            b.as_ptr(),
+            rsb as isize,
+            csb as isize,
+            beta,
+            c.as_mut_ptr(),
+            ldc,
+        );
+    }
+    true
+}
+
+/// Apply `f` elementwise, `out[i] = f(x[i])`, compiled for AVX-512 when the CPU has it, so the
+/// rational tanh of `tensor::fast_tanh` runs 16 lanes wide instead of SSE's 4 (it was 9% of a
+/// step). Same results as the scalar loop: the same operations on each element.
+pub fn map(out: &mut [f32], x: &[f32], f: impl Fn(f32) -> f32) {
+    assert_eq!(out.len(), x.len(), "map: lengths differ");
+    #[cfg(target_arch = "x86_64")]
+    if kernel() == Kernel::Avx512 {
+        // SAFETY: AVX-512F was detected at run time; the function only iterates the slices.
+        unsafe { avx512::map(out, x, f) };
+        return;
+    }
+    for (o, &v) in out.iter_mut().zip(x) {
+        *o = f(v);
+    }
+}
+
+/// `out[i] = f(out[i], x[i], y[i])` (backward passes of elementwise ops), AVX-512 when available.
+pub fn zip3(out: &mut [f32], x: &[f32], y: &[f32], f: impl Fn(f32, f32, f32) -> f32) {
+    assert!(
+        out.len() == x.len() && x.len() == y.len(),
+        "zip3: lengths differ"
+    );
+    #[cfg(target_arch = "x86_64")]
+    if kernel() == Kernel::Avx512 {
+        // SAFETY: AVX-512F was detected at run time; the function only iterates the slices.
+        unsafe { avx512::zip3(out, x, y, f) };
+        return;
+    }
+    for ((o, &a), &b) in out.iter_mut().zip(x).zip(y) {
+        *o = f(*o, a, b);
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+mod avx512 {
+    use std::arch::x86_64::*;
+
+    #[target_feature(enable = "avx512f")]
+    pub(super) unsafe fn map(out: &mut [f32], x: &[f32], f: impl Fn(f32) -> f32) {
+        for (o, &v) in out.iter_mut().zip(x) {
+            *o = f(v);
+        }
+    }
+
+    #[target_feature(enable = "avx512f")]
+    pub(super) unsafe fn zip3(
+        out: &mut [f32],
+        x: &[f32],
+        y: &[f32],
+        f: impl Fn(f32, f32, f32) -> f32,
+    ) {
+        for ((o, &a), &b) in out.iter_mut().zip(x).zip(y) {
+            *o = f(*o, a, b);
+        }
+    }
+
+    /// One tile: rows `16 V` (masked) x `NR` columns of C, accumulated over the whole of k.
+    #[inline(always)]
+    #[allow(clippy::too_many_arguments)]
+    unsafe fn tile<const V: usize, const NR: usize>(
+        k: usize,
+        a: *const f32,
+        lda: usize,
+        masks: &[__mmask16; 4],
+        b: *const f32,
+        rsb: isize,
+        csb: isize,
+        c: *mut f32,
+        ldc: usize,
+        alpha: f32,
+        beta: f32,
+    ) {
+        // SAFETY (whole function): the caller guarantees that for p < k, v < V and j < NR the
+        // unmasked lanes of a + p lda + 16 v, the elements b + p rsb + j csb and the unmasked
+        // lanes of c + j ldc + 16 v are in bounds; masked lanes are never accessed.
+        unsafe {
+            let mut acc = [[_mm512_setzero_ps(); NR]; V];
+            let mut ap = a;
+            let mut bp = b;
+            for _ in 0..k {
+                let mut av = [_mm512_setzero_ps(); V];
+                for v in 0..V {
+                    av[v] = _mm512_maskz_loadu_ps(masks[v], ap.wrapping_add(16 * v));
+                }
+                for j in 0..NR {
+                    let bb = _mm512_set1_ps(*bp.wrapping_offset(j as isize * csb));
+                    for v in 0..V {
+                        acc[v][j] = _mm512_fmadd_ps(av[v], bb, acc[v][j]);
+                    }
+                }
+                ap = ap.wrapping_add(lda);
+                bp = bp.wrapping_offset(rsb);
+            }
+            let al = _mm512_set1_ps(alpha);
+            let be = _mm512_set1_ps(beta);
+            for j in 0..NR {
+                let cp = c.wrapping_add(j * ldc);
+                for v in 0..V {
+                    let mut r = _mm512_mul_ps(acc[v][j], al);
+                    if beta != 0.0 {
+                        let old = _mm512_maskz_loadu_ps(masks[v], cp.wrapping_add(16 * v));
+                        r = _mm512_fmadd_ps(old, be, r);
+                    }
+                    _mm512_mask_storeu_ps(cp.wrapping_add(16 * v), masks[v], r);
+                }
+            }
+        }
+    }
+
+    /// A panel of up to 64 rows: tiles of NR columns, then single columns for the remainder.
+    #[inline(always)]
+    #[allow(clippy::too_many_arguments)]
+    unsafe fn panel<const V: usize, const NR: usize>(
+        rows: usize,
+        k: usize,
+        n: usize,
+        a: *const f32,
+        lda: usize,
+        b: *const f32,
+        rsb: isize,
+        csb: isize,
+        c: *mut f32,
+        ldc: usize,
+        alpha: f32,
+        beta: f32,
+    ) {
+        let mut masks: [__mmask16; 4] = [0; 4];
+        for (v, mask) in masks.iter_mut().enumerate().take(V) {
+            let r = rows.saturating_sub(16 * v).min(16);
+            *mask = if r == 16 {
+                0xffff
+            } else {
+                ((1u32 << r) - 1) as u16
+            };
+        }
+        let mut j = 0;
+        // SAFETY: the column ranges j..j + NR (or j) are below n, as the caller's bounds require.
+        unsafe {
+            while j + NR <= n {
+                tile::<V, NR>(
+                    k,
+                    a,
+                    lda,
+                    &masks,
+                    b.wrapping_offset(j as isize * csb),
+                    rsb,
+                    csb,
+                    c.wrapping_add(j * ldc),
+                    ldc,
+                    alpha,
+                    beta,
+                );
+                j += NR;
+            }
+            while j < n {
+                tile::<V, 1>(
+                    k,
+                    a,
+                    lda,
+                    &masks,
+                    b.wrapping_offset(j as isize * csb),
+                    rsb,
+                    csb,
+                    c.wrapping_add(j * ldc),
+                    ldc,
+                    alpha,
+                    beta,
+                );
+                j += 1;
+            }
+        }
+    }
+
+    /// Row panels of 64 (4 vectors x 6 columns of accumulators, 24 of the 32 registers); a last,
+    /// shorter panel uses narrower tiles with more columns.
+    #[target_feature(enable = "avx512f")]
+    #[allow(clippy::too_many_arguments)]
+    pub(super) unsafe fn gemm(
+        m: usize,
+        k: usize,
+        n: usize,
+        alpha: f32,
+        a: *const f32,
+        lda: usize,
+        b: *const f32,
+        rsb: isize,
+        csb: isize,
+        beta: f32,
+        c: *mut f32,
+        ldc: usize,
+    ) {
+        let mut i = 0;
+        while i < m {
+            let rows = (m - i).min(64);
+            let (ap, cp) = (a.wrapping_add(i), c.wrapping_add(i));
+            // SAFETY: rows i..i + rows are below m; the caller checked the bounds for m x n.
+            unsafe {
+                match rows.div_ceil(16) {
+                    4 => panel::<4, 6>(rows, k, n, ap, lda, b, rsb, csb, cp, ldc, alpha, beta),
+                    3 => panel::<3, 8>(rows, k, n, ap, lda, b, rsb, csb, cp, ldc, alpha, beta),
+                    2 => panel::<2, 12>(rows, k, n, ap, lda, b, rsb, csb, cp, ldc, alpha, beta),
+                    _ => panel::<1, 16>(rows, k, n, ap, lda, b, rsb, csb, cp, ldc, alpha, beta),
+                }
+            }
+            i += 64;
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn naive(
+        m: usize,
+        k: usize,
+        n: usize,
+        a: &[f32],
+        b: &[f32],
+        rsb: usize,
+        csb: usize,
+    ) -> Vec<f64> {
+        let mut c = vec![0f64; m * n];
+        for j in 0..n {
+            for p in 0..k {
+                let bb = b[p * rsb + j * csb] as f64;
+                for i in 0..m {
+                    c[i + j * m] += a[i + p * m] as f64 * bb;
+                }
+            }
+        }
+        c
+    }
+
+    /// Every tile width and row-panel height, with remainders, both B orientations, and
+    /// beta = 0 over garbage (NaN) as the backward passes use it.
+    #[test]
+    fn avx512_kernel_matches_a_naive_product() {
+        if kernel() != Kernel::Avx512 {
+            eprintln!("no AVX-512 here: the kernel is not used, nothing to compare");
+            return;
+        }
+        for &(m, k, n) in &[
+            (1, 1, 1),
+            (2, 50, 37),
+            (17, 3, 13),
+            (50, 50, 61),
+            (64, 7, 6),
+            (65, 9, 5),
+            (200, 50, 29),
+            (33, 100, 100),
+            (50, 600, 7),
+        ] {
+            for trans_b in [false, true] {
+                let a: Vec<f32> = (0..m * k)
+                    .map(|i| ((i * 7 % 13) as f32 - 6.0) * 0.1)
+                    .collect();
+                let b: Vec<f32> = (0..k * n)
+                    .map(|i| ((i * 5 % 11) as f32 - 5.0) * 0.2)
+                    .collect();
+                let (rsb, csb) = if trans_b { (n, 1) } else { (1, k) };
+                let want = naive(m, k, n, &a, &b, rsb, csb);
+                for (alpha, beta) in [(1.0f32, 0.0f32), (0.5, 1.0), (2.0, -0.5)] {
+                    let old: Vec<f32> = (0..m * n).map(|i| (i % 3) as f32).collect();
+                    let mut c = if beta == 0.0 {
+                        vec![f32::NAN; m * n]
+                    } else {
+                        old.clone()
+                    };
+                    assert!(try_gemm(
+                        m, k, n, alpha, &a, m, &b, rsb, csb, beta, &mut c, m
+                    ));
+                    for i in 0..m * n {
+                        let w = alpha as f64 * want[i] + beta as f64 * old[i] as f64;
+                        assert!(
+                            (c[i] as f64 - w).abs() <= 1e-4 * (1.0 + w.abs()),
+                            "({m},{k},{n}) trans_b {trans_b} alpha {alpha} beta {beta}: c[{i}] = {} want {w}",
+                            c[i]
+                        );
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn map_and_zip3_match_scalar_loops() {
+        let x: Vec<f32> = (0..1000).map(|i| (i as f32 - 500.0) * 0.013).collect();
+        let mut out = vec![0.0; x.len()];
+        map(&mut out, &x, crate::nn::tensor::fast_tanh);
+        for (o, &v) in out.iter().zip(&x) {
+            assert_eq!(o.to_bits(), crate::nn::tensor::fast_tanh(v).to_bits());
+        }
+        let mut acc = vec![1.0f32; x.len()];
+        zip3(&mut acc, &x, &out, |o, g, y| o + g * (1.0 - y * y));
+        for i in 0..x.len() {
+            assert_eq!(acc[i], 1.0 + x[i] * (1.0 - out[i] * out[i]));
+        }
+    }
+}
