@@ -8,6 +8,7 @@
 //! 3. End-to-end training throughput (environment, forward, backward, update) per preset.
 
 use super::BenchArgs;
+use super::bench_reference::Reference;
 use anyhow::Result;
 use commnet::model::{Carry, Controller, ModelConfig, Scratch, StepBatch, TaskShape};
 use commnet::nn::{CommGraph, Mat, Tape, gemm};
@@ -178,6 +179,21 @@ impl NotesNet {
     }
 }
 
+/// The hand-fused reference on the same data and weights as [`NotesNet`] over `episodes`.
+fn reference_net(episodes: usize) -> Reference {
+    let net = NotesNet::new(episodes * J);
+    let s = shard_input(episodes);
+    Reference::new(
+        net.x.transpose(),
+        J,
+        net.params.values(),
+        s.actions,
+        s.adv,
+        s.ret,
+        s.wb,
+    )
+}
+
 /// `--autodiff-only N` / `--controller-only N`: N single-threaded steps and nothing else, a
 /// small stable workload for `valgrind --tool=callgrind` (instruction counts do not depend on
 /// the machine's load, unlike wall-clock time).
@@ -253,6 +269,7 @@ pub fn run(a: &BenchArgs) -> Result<()> {
         Duration::from_secs(2)
     };
     let reference = [4.25f64, 2.27];
+    let mut tape_ms = [0.0f64; 2];
     println!(
         "== autodiff forward+backward of the notes' network (dense input {INPUT}, hidden {D}, K = 2, {B} episodes x {J} agents)"
     );
@@ -275,12 +292,37 @@ pub fn run(a: &BenchArgs) -> Result<()> {
             })
         });
         let ms = t.as_secs_f64() * 1e3;
+        tape_ms[ti] = ms;
         println!(
             "  {threads} thread{}: {ms:6.2} ms/step  {:>10.0} agent-rows/s  ({:.2}x the hand-fused {:.2} ms of the notes; target <= 1.5x)",
             if threads == 1 { " " } else { "s" },
             (B * J) as f64 / t.as_secs_f64(),
             ms / reference[ti],
             reference[ti]
+        );
+    }
+    println!(
+        "== the notes' hand-fused reference (bench_reference.rs: agents as rows, matrixmultiply), same shapes, measured now"
+    );
+    for (ti, &threads) in [1usize, 2].iter().enumerate() {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()?;
+        let mut refs: Vec<Reference> = (0..threads).map(|_| reference_net(B / threads)).collect();
+        let t = median_time(budget, || {
+            pool.install(|| {
+                refs.par_iter_mut().for_each(|r| {
+                    commnet::nn::tensor::flush_denormals();
+                    r.step();
+                })
+            })
+        });
+        let ms = t.as_secs_f64() * 1e3;
+        println!(
+            "  {threads} thread{}: {ms:6.2} ms/step  (notes: {:.2} ms); the autodiff above is {:.2}x this",
+            if threads == 1 { " " } else { "s" },
+            reference[ti],
+            tape_ms[ti] / ms
         );
     }
     println!(
@@ -401,4 +443,37 @@ fn measure(tr: &mut Trainer, updates: usize) -> Result<(f64, f64, f64)> {
         agent_steps as f64 / dt,
         dt / updates as f64,
     ))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The reference computes the same function as the tape version of the notes' network:
+    /// equal loss and gradients (to f32 summation order), so timing one against the other
+    /// compares like with like. Small batch: 6 episodes x 10 agents.
+    #[test]
+    fn reference_gradients_match_the_tape() {
+        let episodes = 6;
+        let net = NotesNet::new(episodes * J);
+        let input = shard_input(episodes);
+        let mut tape = Tape::new();
+        net.fwd_bwd(&mut tape, &input);
+        let mut r = reference_net(episodes);
+        r.step();
+        for (i, (tg, rg)) in tape.param_grads().iter().zip(&r.g).enumerate() {
+            let rg = rg.transpose();
+            assert_eq!(tg.shape(), rg.shape(), "param {i}");
+            let scale = tg.amax().max(1e-6);
+            let diff = (tg - &rg).amax();
+            assert!(
+                diff <= 1e-4 * scale,
+                "param {i}: max diff {diff} (scale {scale})"
+            );
+            assert!(
+                tg.amax() > 0.0,
+                "param {i}: zero gradient, the test would be vacuous"
+            );
+        }
+    }
 }

@@ -2,6 +2,7 @@
 //! the program: errors become `anyhow` with context, nothing below panics on user input.
 
 pub mod bench;
+mod bench_reference;
 pub mod commands;
 
 use clap::{Parser, Subcommand};
