@@ -201,8 +201,8 @@ pub fn record_episodes(
                     } else {
                         0.0
                     };
-                    let hears = (gr.offsets[c] as usize..gr.offsets[c + 1] as usize)
-                        .map(|k| v.col_slot[gr.senders[k] as usize] as usize)
+                    let hears = (gr.offsets()[c] as usize..gr.offsets()[c + 1] as usize)
+                        .map(|k| v.col_slot[gr.senders()[k] as usize] as usize)
                         .collect();
                     f.agents.push(AgentFrame {
                         slot,

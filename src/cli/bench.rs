@@ -222,6 +222,16 @@ fn run_only(a: &BenchArgs) -> Result<bool> {
         report_only("controller-only", n, t.elapsed(), cpu0, tape.param_grads());
         return Ok(true);
     }
+    if let Some(n) = a.reference_only {
+        let mut r = reference_net(B);
+        r.step();
+        let (t, cpu0) = (Instant::now(), cpu_seconds());
+        for _ in 0..n {
+            r.step();
+        }
+        report_only("reference-only", n, t.elapsed(), cpu0, &r.g);
+        return Ok(true);
+    }
     if let Some(n) = a.train_only {
         let mut tr = Trainer::new(presets::load(&a.preset)?, a.threads)?;
         tr.set_hardness(a.hardness);

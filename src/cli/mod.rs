@@ -155,6 +155,9 @@ pub struct BenchArgs {
     /// Run only N single-threaded forward+backward steps of our Controller (for callgrind).
     #[arg(long, hide = true, value_name = "N")]
     pub controller_only: Option<usize>,
+    /// Run only N single-threaded steps of the hand-fused reference (for perf).
+    #[arg(long, hide = true, value_name = "N")]
+    pub reference_only: Option<usize>,
     /// Run only N training updates of `--preset` at curriculum `--hardness` (for perf).
     #[arg(long, hide = true, value_name = "N")]
     pub train_only: Option<usize>,

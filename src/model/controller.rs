@@ -350,8 +350,8 @@ impl Controller {
         offsets.push(0);
         for r in 0..graph.n_receivers() {
             let start = idx.len();
-            for e in graph.offsets[r] as usize..graph.offsets[r + 1] as usize {
-                let w = words[graph.senders[e] as usize];
+            for e in graph.offsets()[r] as usize..graph.offsets()[r + 1] as usize {
+                let w = words[graph.senders()[e] as usize];
                 if !idx[start..].contains(&w) {
                     idx.push(w);
                 }
@@ -438,8 +438,8 @@ impl Controller {
                         None => g.add_bias(ex, wb),
                         Some(h) => {
                             let w = g.param(w);
-                            let wh = g.linear(h, w, Some(wb));
-                            let mut pre = g.add(ex, wh);
+                            // E x + W h + b_W in one node (the add fused into the product).
+                            let mut pre = g.linear_acc(h, w, Some(wb), ex);
                             if let Some(heard) = self.hear(g, m, h, b, &mut messages) {
                                 pre = g.add(pre, heard);
                             }
@@ -467,8 +467,7 @@ impl Controller {
                 let m = self.module(0);
                 let (w, wb) = m.w.expect("recurrent cell has W");
                 let (w, wb) = (g.param(w), g.param(wb));
-                let wh = g.linear(h_prev, w, Some(wb));
-                let mut pre = g.add(ex, wh);
+                let mut pre = g.linear_acc(h_prev, w, Some(wb), ex);
                 if let Some(heard) = self.hear(g, m, h_prev, b, &mut messages) {
                     pre = g.add(pre, heard);
                 }

@@ -89,6 +89,30 @@ fn grad_linear() {
     });
 }
 
+/// `base + W x + b` in one node: the base gets the output gradient (its buffer is handed over,
+/// so it runs last), including when the base is also the layer's input.
+#[test]
+fn grad_linear_acc() {
+    let p = rand_params(&[("x", 4, 5), ("w", 3, 4), ("b", 3, 1), ("c", 3, 5)], 3);
+    check("linear_acc", p, |g| {
+        let (x, w, b, c) = (
+            g.param(ParamId(0)),
+            g.param(ParamId(1)),
+            g.param(ParamId(2)),
+            g.param(ParamId(3)),
+        );
+        let base = g.tanh(c);
+        let y = g.linear_acc(x, w, Some(b), base);
+        g.mul(y, base)
+    });
+    let p = rand_params(&[("x", 3, 4), ("w", 3, 3)], 4);
+    check("linear_acc-base-is-input", p, |g| {
+        let (x, w) = (g.param(ParamId(0)), g.param(ParamId(1)));
+        let h = g.tanh(x);
+        g.linear_acc(h, w, None, h)
+    });
+}
+
 #[test]
 fn grad_linear_without_bias_and_tiny_dims() {
     let p = rand_params(&[("x", 1, 2), ("w", 2, 1)], 2);

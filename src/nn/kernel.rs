@@ -166,7 +166,7 @@ mod avx512 {
 
     /// One tile: rows `16 V` (masked) x `NR` columns of C, accumulated over the whole of k.
     #[inline(always)]
-    #[allow(clippy::too_many_arguments)]
+    #[allow(clippy::too_many_arguments, clippy::needless_range_loop)]
     unsafe fn tile<const V: usize, const NR: usize>(
         k: usize,
         a: *const f32,

@@ -47,6 +47,9 @@ enum Op {
         x: Var,
         w: Var,
         b: Option<Var>,
+        /// `base + W x + b` (`Graph::linear_acc`): the residual sum written into the product's
+        /// own buffer, which saves an add node and a pass over memory per CommNet hop.
+        base: Option<Var>,
     },
     EmbedBag {
         table: Var,
@@ -124,18 +127,36 @@ struct Node {
 /// the op only applies it.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct CommGraph {
-    pub offsets: Vec<u32>,
-    pub senders: Vec<u32>,
-    pub weights: Vec<f32>,
+    offsets: Vec<u32>,
+    senders: Vec<u32>,
+    weights: Vec<f32>,
+    /// Set by [`CommGraph::broadcast`], cleared by every other builder: the graph is a clique
+    /// partition by construction, so [`Graph::comm`] can skip checking it (the check costs as
+    /// much as the mean itself at 2,880 agents). Debug builds check anyway.
+    cliques: bool,
 }
 
 impl CommGraph {
     /// Empty the graph for `n` receivers, keeping allocations.
     pub fn clear(&mut self) {
+        self.cliques = false;
         self.offsets.clear();
         self.offsets.push(0);
         self.senders.clear();
         self.weights.clear();
+    }
+
+    /// Receiver r's senders are `senders()[offsets()[r]..offsets()[r + 1]]`.
+    pub fn offsets(&self) -> &[u32] {
+        &self.offsets
+    }
+
+    pub fn senders(&self) -> &[u32] {
+        &self.senders
+    }
+
+    pub fn weights(&self) -> &[f32] {
+        &self.weights
     }
 
     /// Number of receivers.
@@ -146,6 +167,7 @@ impl CommGraph {
     /// Close the current receiver's list, giving each of its senders `weight` (or, with
     /// `mean`, 1 / count, and nothing when no sender was pushed).
     pub fn finish_receiver(&mut self, mean: bool) {
+        self.cliques = false;
         let start = *self.offsets.last().unwrap_or(&0) as usize;
         let n = self.senders.len() - start;
         if mean && n > 0 {
@@ -159,6 +181,7 @@ impl CommGraph {
 
     /// Add sender `s` with `weight` to the receiver being built.
     pub fn push_sender(&mut self, s: usize, weight: f32) {
+        self.cliques = false;
         self.senders.push(s as u32);
         self.weights.push(weight);
     }
@@ -180,6 +203,12 @@ impl CommGraph {
                 self.finish_receiver(true);
             }
         }
+        self.cliques = true;
+    }
+
+    /// Whether [`CommGraph::broadcast`] built this graph (a clique partition).
+    pub fn is_broadcast(&self) -> bool {
+        self.cliques
     }
 }
 
@@ -425,6 +454,7 @@ fn clique_partition(offs: &[u32], snd: &[u32], wts: &[f32], leader: &mut Vec<u32
 /// `w (sum_{u in T} x_u - x_t)`, and columns in no clique get 0. M is symmetric, so the same
 /// function is the op's forward and backward.
 #[allow(clippy::too_many_arguments)]
+#[inline(always)]
 fn clique_apply(
     d: usize,
     offs: &[u32],
@@ -588,15 +618,34 @@ impl<'a> Graph<'a> {
 
     /// `W x + b`: W is out x in, x is in x N, b is out x 1.
     pub fn linear(&mut self, x: Var, w: Var, b: Option<Var>) -> Var {
+        self.linear_with(x, w, b, None)
+    }
+
+    /// `base + W x + b`, the same as `add(base, linear(x, w, b))` in one node: the product is
+    /// accumulated onto a copy of `base` (the CommNet hop's `E x + W h + b`, Eq. 1-2).
+    pub fn linear_acc(&mut self, x: Var, w: Var, b: Option<Var>, base: Var) -> Var {
+        self.linear_with(x, w, b, Some(base))
+    }
+
+    fn linear_with(&mut self, x: Var, w: Var, b: Option<Var>, base: Option<Var>) -> Var {
         let (out_dim, in_dim) = self.shape(w);
         let (xr, n) = self.shape(x);
         assert_eq!(
             in_dim, xr,
             "linear: W is {out_dim}x{in_dim} but x has {xr} rows"
         );
-        let ng = self.needs(x) || self.needs(w) || b.is_some_and(|b| self.needs(b));
-        let (v, mut out) = self.push(Op::Linear { x, w, b }, out_dim, n, ng);
+        if let Some(base) = base {
+            assert_eq!(self.shape(base), (out_dim, n), "linear_acc: base shape");
+        }
+        let ng = self.needs(x)
+            || self.needs(w)
+            || b.is_some_and(|b| self.needs(b))
+            || base.is_some_and(|c| self.needs(c));
+        let (v, mut out) = self.push(Op::Linear { x, w, b, base }, out_dim, n, ng);
         let (nodes, values, params) = self.vals();
+        if let Some(base) = base {
+            out.copy_from(val(nodes, values, params, base));
+        }
         gemm(
             &mut out,
             1.0,
@@ -604,7 +653,7 @@ impl<'a> Graph<'a> {
             false,
             val(nodes, values, params, x),
             false,
-            0.0,
+            if base.is_some() { 1.0 } else { 0.0 },
         );
         if let Some(b) = b {
             let bv = val(nodes, values, params, b).as_slice();
@@ -817,9 +866,18 @@ impl<'a> Graph<'a> {
             "comm: graph has {} receivers for {n} columns",
             graph.n_receivers()
         );
-        let mut leader = std::mem::take(&mut self.tape.tmp_u32);
-        let clique = clique_partition(&graph.offsets, &graph.senders, &graph.weights, &mut leader);
-        self.tape.tmp_u32 = leader;
+        let clique = if graph.is_broadcast() && !cfg!(debug_assertions) {
+            true
+        } else {
+            let mut leader = std::mem::take(&mut self.tape.tmp_u32);
+            let c = clique_partition(&graph.offsets, &graph.senders, &graph.weights, &mut leader);
+            self.tape.tmp_u32 = leader;
+            debug_assert!(
+                c || !graph.is_broadcast(),
+                "a broadcast graph is a clique partition"
+            );
+            c
+        };
         let offsets = self.span_u32(&graph.offsets);
         let senders = self.span_u32(&graph.senders);
         let weights = self.span_f32(&graph.weights);
@@ -845,7 +903,7 @@ impl<'a> Graph<'a> {
             &self.tape.f32s[weights.range()],
         );
         if clique {
-            clique_apply(d, offs, snd, wts, hv, out.as_mut_slice(), true, &mut sum);
+            clique_apply_fast(d, offs, snd, wts, hv, out.as_mut_slice(), true, &mut sum);
         } else {
             for (r, col) in out.as_mut_slice().chunks_exact_mut(d.max(1)).enumerate() {
                 col.fill(0.0);
@@ -1069,24 +1127,135 @@ impl<'a> Graph<'a> {
                 init: &mut t.grad_init,
                 pgrads: &mut t.param_grads,
             };
+            let (y, values) = (&t.values[i], &t.values[..]);
+            let (u, f, vars) = (&t.u32s[..], &t.f32s[..], &t.vars[..]);
+            let tmp = &mut t.tmp_f32;
+            #[cfg(target_arch = "x86_64")]
+            if kernel::kernel() == kernel::Kernel::Avx512 {
+                // SAFETY: AVX-512F was detected at run time (kernel::kernel).
+                #[allow(unsafe_code)]
+                unsafe {
+                    backward_op_avx512(
+                        node,
+                        &mut g,
+                        y,
+                        values,
+                        self.params,
+                        u,
+                        f,
+                        vars,
+                        &mut sink,
+                        tmp,
+                    )
+                };
+                t.grads[i] = g;
+                continue;
+            }
             backward_op(
                 node,
                 &mut g,
-                &t.values[i],
-                &t.values,
+                y,
+                values,
                 self.params,
-                &t.u32s,
-                &t.f32s,
-                &t.vars,
+                u,
+                f,
+                vars,
                 &mut sink,
-                &mut t.tmp_f32,
+                tmp,
             );
             t.grads[i] = g;
         }
     }
 }
 
+/// [`backward_op`] compiled for AVX-512, so its elementwise loops (activation derivatives,
+/// the embedding-bag scatter, the communication mean) run 16 lanes wide; same operations in the
+/// same order, so bit-identical results.
+#[cfg(target_arch = "x86_64")]
+#[allow(clippy::too_many_arguments, unsafe_code)]
+#[target_feature(enable = "avx512f")]
+unsafe fn backward_op_avx512(
+    node: Node,
+    g: &mut Mat,
+    y: &Mat,
+    values: &[Mat],
+    params: &Params,
+    u32s: &[u32],
+    f32s: &[f32],
+    vars: &[Var],
+    sink: &mut Sink<'_>,
+    tmp: &mut Vec<f32>,
+) {
+    backward_op(node, g, y, values, params, u32s, f32s, vars, sink, tmp)
+}
+
+/// [`clique_apply`] compiled for AVX-512 (see [`backward_op_avx512`]).
+#[cfg(target_arch = "x86_64")]
+#[allow(clippy::too_many_arguments, unsafe_code)]
+#[target_feature(enable = "avx512f")]
+unsafe fn clique_apply_avx512(
+    d: usize,
+    offs: &[u32],
+    snd: &[u32],
+    wts: &[f32],
+    x: &[f32],
+    out: &mut [f32],
+    first: bool,
+    sum: &mut Vec<f32>,
+) {
+    clique_apply(d, offs, snd, wts, x, out, first, sum)
+}
+
+/// Dispatch to [`clique_apply_avx512`] when the CPU has AVX-512F.
 #[allow(clippy::too_many_arguments)]
+fn clique_apply_fast(
+    d: usize,
+    offs: &[u32],
+    snd: &[u32],
+    wts: &[f32],
+    x: &[f32],
+    out: &mut [f32],
+    first: bool,
+    sum: &mut Vec<f32>,
+) {
+    #[cfg(target_arch = "x86_64")]
+    if kernel::kernel() == kernel::Kernel::Avx512 {
+        // SAFETY: AVX-512F was detected at run time (kernel::kernel).
+        #[allow(unsafe_code)]
+        unsafe {
+            clique_apply_avx512(d, offs, snd, wts, x, out, first, sum)
+        };
+        return;
+    }
+    clique_apply(d, offs, snd, wts, x, out, first, sum)
+}
+
+/// dW = g x^T, dx = W^T g, db = row sums of g (a linear layer's backward, whatever its base).
+#[inline(always)]
+fn linear_backward(
+    sink: &mut Sink<'_>,
+    g: &Mat,
+    xv: &Mat,
+    wv: &Mat,
+    x: Var,
+    w: Var,
+    b: Option<Var>,
+) {
+    if let Some((dw, first)) = sink.get(w) {
+        gemm(dw, 1.0, g, false, xv, true, if first { 0.0 } else { 1.0 });
+    }
+    if let Some((dx, first)) = sink.get(x) {
+        gemm(dx, 1.0, wv, true, g, false, if first { 0.0 } else { 1.0 });
+    }
+    if let Some(b) = b
+        && let Some((db, first)) = sink.get(b)
+    {
+        row_sums_into(g, db, first);
+    }
+}
+
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
 fn backward_op(
     node: Node,
     g: &mut Mat,
@@ -1127,25 +1296,23 @@ fn backward_op(
             pass_through(sink, x, g);
             return;
         }
+        Op::Linear {
+            x,
+            w,
+            b,
+            base: Some(base),
+        } => {
+            linear_backward(sink, g, v(x), v(w), x, w, b);
+            pass_through(sink, base, g);
+            return;
+        }
         _ => {}
     }
     let g: &Mat = g;
     let gs = g.as_slice();
     match node.op {
         Op::Param(_) | Op::Input => {}
-        Op::Linear { x, w, b } => {
-            if let Some((dw, first)) = sink.get(w) {
-                gemm(dw, 1.0, g, false, v(x), true, if first { 0.0 } else { 1.0 });
-            }
-            if let Some((dx, first)) = sink.get(x) {
-                gemm(dx, 1.0, v(w), true, g, false, if first { 0.0 } else { 1.0 });
-            }
-            if let Some(b) = b
-                && let Some((db, first)) = sink.get(b)
-            {
-                row_sums_into(g, db, first);
-            }
-        }
+        Op::Linear { x, w, b, base: _ } => linear_backward(sink, g, v(x), v(w), x, w, b),
         Op::EmbedBag {
             table,
             bias,
@@ -1446,6 +1613,7 @@ mod tests {
         for o in &mut broken.offsets[2..] {
             *o -= (b - a - 1) as u32;
         }
+        broken.cliques = false; // edited by hand: no longer the broadcast builder's output
         let mut leader = Vec::new();
         for (graph, want_clique) in [(&bcast, true), (&local, false), (&broken, false)] {
             let is = clique_partition(&graph.offsets, &graph.senders, &graph.weights, &mut leader);
