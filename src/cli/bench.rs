@@ -39,6 +39,28 @@ fn median_time(budget: Duration, mut f: impl FnMut()) -> Duration {
     times[times.len() / 2]
 }
 
+/// Medians of `f` and `g` timed in alternation (each at least 5 times, over `budget` in all),
+/// so slow drifts of this VM's speed affect both alike.
+fn median_pair(budget: Duration, mut f: impl FnMut(), mut g: impl FnMut()) -> (Duration, Duration) {
+    for _ in 0..3 {
+        f();
+        g();
+    }
+    let (mut tf, mut tg) = (Vec::new(), Vec::new());
+    let start = Instant::now();
+    while start.elapsed() < budget || tf.len() < 5 {
+        let t = Instant::now();
+        f();
+        tf.push(t.elapsed());
+        let t = Instant::now();
+        g();
+        tg.push(t.elapsed());
+    }
+    tf.sort();
+    tg.sort();
+    (tf[tf.len() / 2], tg[tg.len() / 2])
+}
+
 struct ShardInput {
     offsets: Vec<u32>,
     idx: Vec<u32>,
@@ -278,11 +300,14 @@ pub fn run(a: &BenchArgs) -> Result<()> {
     } else {
         Duration::from_secs(2)
     };
-    let reference = [4.25f64, 2.27];
-    let mut tape_ms = [0.0f64; 2];
+    let notes = [4.25f64, 2.27];
     println!(
-        "== autodiff forward+backward of the notes' network (dense input {INPUT}, hidden {D}, K = 2, {B} episodes x {J} agents)"
+        "== autodiff forward+backward of the notes' network (dense input {INPUT}, hidden {D}, K = 2, {B} episodes x {J} agents),"
     );
+    println!(
+        "   timed in alternation with the notes' hand-fused code re-implemented here (bench_reference.rs: agents as rows,"
+    );
+    println!("   hand-written backward, matrixmultiply), so both see the same machine state");
     for (ti, &threads) in [1usize, 2].iter().enumerate() {
         let pool = rayon::ThreadPoolBuilder::new()
             .num_threads(threads)
@@ -292,47 +317,36 @@ pub fn run(a: &BenchArgs) -> Result<()> {
             .map(|_| NotesNet::new(B / threads * J))
             .collect();
         let mut tapes: Vec<Tape> = (0..threads).map(|_| Tape::new()).collect();
-        let t = median_time(budget, || {
-            pool.install(|| {
-                tapes
-                    .par_iter_mut()
-                    .zip(inputs.par_iter())
-                    .zip(nets.par_iter())
-                    .for_each(|((tape, inp), net)| net.fwd_bwd(tape, inp))
-            })
-        });
-        let ms = t.as_secs_f64() * 1e3;
-        tape_ms[ti] = ms;
+        let mut refs: Vec<Reference> = (0..threads).map(|_| reference_net(B / threads)).collect();
+        let (t, r) = median_pair(
+            budget,
+            || {
+                pool.install(|| {
+                    tapes
+                        .par_iter_mut()
+                        .zip(inputs.par_iter())
+                        .zip(nets.par_iter())
+                        .for_each(|((tape, inp), net)| net.fwd_bwd(tape, inp))
+                })
+            },
+            || {
+                pool.install(|| {
+                    refs.par_iter_mut().for_each(|r| {
+                        commnet::nn::tensor::flush_denormals();
+                        r.step();
+                    })
+                })
+            },
+        );
+        let (ms, rms) = (t.as_secs_f64() * 1e3, r.as_secs_f64() * 1e3);
         println!(
-            "  {threads} thread{}: {ms:6.2} ms/step  {:>10.0} agent-rows/s  ({:.2}x the hand-fused {:.2} ms of the notes; target <= 1.5x)",
+            "  {threads} thread{}: autodiff {ms:6.2} ms/step ({:>7.0} agent-rows/s), hand-fused here {rms:6.2} ms: ratio {:.2}x; \
+             to the notes' {:.2} ms: {:.2}x (target <= 1.5x)",
             if threads == 1 { " " } else { "s" },
             (B * J) as f64 / t.as_secs_f64(),
-            ms / reference[ti],
-            reference[ti]
-        );
-    }
-    println!(
-        "== the notes' hand-fused reference (bench_reference.rs: agents as rows, matrixmultiply), same shapes, measured now"
-    );
-    for (ti, &threads) in [1usize, 2].iter().enumerate() {
-        let pool = rayon::ThreadPoolBuilder::new()
-            .num_threads(threads)
-            .build()?;
-        let mut refs: Vec<Reference> = (0..threads).map(|_| reference_net(B / threads)).collect();
-        let t = median_time(budget, || {
-            pool.install(|| {
-                refs.par_iter_mut().for_each(|r| {
-                    commnet::nn::tensor::flush_denormals();
-                    r.step();
-                })
-            })
-        });
-        let ms = t.as_secs_f64() * 1e3;
-        println!(
-            "  {threads} thread{}: {ms:6.2} ms/step  (notes: {:.2} ms); the autodiff above is {:.2}x this",
-            if threads == 1 { " " } else { "s" },
-            reference[ti],
-            tape_ms[ti] / ms
+            ms / rms,
+            notes[ti],
+            ms / notes[ti]
         );
     }
     println!(
