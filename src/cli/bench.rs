@@ -450,9 +450,14 @@ pub fn run(a: &BenchArgs) -> Result<()> {
     Ok(())
 }
 
-/// Run `updates` updates after one warm-up; (episodes/s, alive agent-steps/s, s per update).
+/// Run `updates` updates after three warm-up ones; (episodes/s, alive agent-steps/s, s per update).
 fn measure(tr: &mut Trainer, updates: usize) -> Result<(f64, f64, f64)> {
-    tr.update_once()?;
+    // Warm-up: the tape's buffers grow to their working size over the first updates (page
+    // faults measured: the same count after 2 updates as after 10), which a long training run
+    // pays once; 3 updates leave the LSTM 15 % faster per update than 1 did.
+    for _ in 0..3 {
+        tr.update_once()?;
+    }
     let start = Instant::now();
     let mut eps = 0usize;
     let mut agent_steps = 0u64;
