@@ -4,7 +4,7 @@
 //!    x 10 agents, hidden 50, input 100, K = 2 exchanges), on 1 and 2 threads, as agent-rows per
 //!    second and milliseconds per step, with the ratio to the hand-fused nalgebra figures the
 //!    notes measured on this machine kind (4.25 ms on 1 thread, 2.27 ms on 2).
-//! 2. The plain matmul rate of the same shapes, so the distance to the machine's own limit shows.
+//! 2. The plain product rate of the same shapes, ours against matrixmultiply's.
 //! 3. End-to-end training throughput (environment, forward, backward, update) per preset.
 
 use super::BenchArgs;
@@ -375,29 +375,51 @@ pub fn run(a: &BenchArgs) -> Result<()> {
             (B * J) as f64 / t.as_secs_f64()
         );
     }
-    println!("== plain matmul on the same shapes (1 thread)");
+    println!(
+        "== plain products on these shapes (1 thread): the crate's gemm ({:?} kernel) against matrixmultiply::sgemm, timed in alternation",
+        commnet::nn::kernel::kernel()
+    );
     let n = B * J;
-    let w = Mat::from_fn(D, D, |i, j| ((i + j) % 7) as f32 * 0.01);
-    let h = Mat::from_fn(D, n, |i, j| ((i * 3 + j) % 5) as f32 * 0.01);
-    let mut out = Mat::zeros(D, n);
-    let t = median_time(budget, || gemm(&mut out, 1.0, &w, false, &h, false, 0.0));
-    println!(
-        "  W(50x50) H(50x{n}):      {:6.1} GFLOP/s",
-        2.0 * (D * D * n) as f64 / t.as_secs_f64() / 1e9
-    );
-    let mut dw = Mat::zeros(D, D);
-    let t = median_time(budget, || gemm(&mut dw, 1.0, &out, false, &h, true, 0.0));
-    println!(
-        "  dY(50x{n}) H^T:          {:6.1} GFLOP/s (weight-gradient shape)",
-        2.0 * (D * D * n) as f64 / t.as_secs_f64() / 1e9
-    );
-    let e = Mat::from_fn(D, INPUT, |i, j| ((i + j) % 3) as f32 * 0.01);
-    let x = Mat::from_fn(INPUT, n, |i, j| ((i + j) % 2) as f32);
-    let t = median_time(budget, || gemm(&mut out, 1.0, &e, false, &x, false, 0.0));
-    println!(
-        "  E(50x100) X(100x{n}):    {:6.1} GFLOP/s",
-        2.0 * (D * INPUT * n) as f64 / t.as_secs_f64() / 1e9
-    );
+    // (label, rows of C, inner, columns of C, A transposed, B transposed)
+    let shapes: [(&str, usize, usize, usize, bool, bool); 6] = [
+        ("W(50x50) H(50xN), a hop", D, D, n, false, false),
+        (
+            "E(50x100) X(100xN), dense encoder",
+            D,
+            INPUT,
+            n,
+            false,
+            false,
+        ),
+        ("W(200x50) H(50xN), LSTM gates", 4 * D, D, n, false, false),
+        ("W(2x50) H(50xN), action head", 2, D, n, false, false),
+        ("dY(50xN) H^T, weight gradient", D, n, D, false, true),
+        ("W^T(50x50) dY(50xN), input gradient", D, D, n, true, false),
+    ];
+    for (label, m, k, nn, ta, tb) in shapes {
+        let a = if ta {
+            Mat::from_fn(k, m, |i, j| ((i + 2 * j) % 7) as f32 * 0.01)
+        } else {
+            Mat::from_fn(m, k, |i, j| ((i + 2 * j) % 7) as f32 * 0.01)
+        };
+        let bm = if tb {
+            Mat::from_fn(nn, k, |i, j| ((i * 3 + j) % 5) as f32 * 0.01)
+        } else {
+            Mat::from_fn(k, nn, |i, j| ((i * 3 + j) % 5) as f32 * 0.01)
+        };
+        let (mut c1, mut c2) = (Mat::zeros(m, nn), Mat::zeros(m, nn));
+        let (t1, t2) = median_pair(
+            budget,
+            || gemm(&mut c1, 1.0, &a, ta, &bm, tb, 0.0),
+            || super::bench_reference::mm(&mut c2, &a, ta, &bm, tb, false),
+        );
+        let gf = |t: Duration| 2.0 * (m * k * nn) as f64 / t.as_secs_f64() / 1e9;
+        println!(
+            "  {label:<38} {:6.1} GFLOP/s   matrixmultiply {:6.1} GFLOP/s",
+            gf(t1),
+            gf(t2)
+        );
+    }
 
     println!("== training throughput (environment + forward + backward + update), levers");
     let updates = if a.quick { 3 } else { 20 };

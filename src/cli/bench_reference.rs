@@ -17,7 +17,7 @@ use commnet::nn::Mat;
 use commnet::nn::tensor::fast_tanh;
 
 /// `c = a^(T?) b^(T?) (+ c)` on column-major matrices through matrixmultiply.
-fn mm(c: &mut Mat, a: &Mat, ta: bool, b: &Mat, tb: bool, acc: bool) {
+pub(super) fn mm(c: &mut Mat, a: &Mat, ta: bool, b: &Mat, tb: bool, acc: bool) {
     let (m, k) = if ta {
         (a.ncols(), a.nrows())
     } else {
