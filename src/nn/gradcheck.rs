@@ -292,3 +292,55 @@ fn reused_tape_gives_identical_results_and_grads_accumulate() {
     run(&mut tape);
     assert_eq!(tape.param_grads(), &g1[..]);
 }
+
+/// Deferred parameter gradients equal the immediate ones: a recurrent chain with an embedding
+/// bag and linear layers, backpropagated in overlapping truncated windows (as truncated BPTT
+/// does), with and without deferral.
+#[test]
+fn deferred_param_grads_equal_immediate_ones() {
+    let p = rand_params(
+        &[("table", 3, 6), ("w", 3, 3), ("b", 3, 1), ("head", 2, 3)],
+        9,
+    );
+    let run = |defer: bool| {
+        let mut tape = Tape::new();
+        let mut g = tape.graph(&p);
+        let (table, w, b, head) = (
+            g.param(ParamId(0)),
+            g.param(ParamId(1)),
+            g.param(ParamId(2)),
+            g.param(ParamId(3)),
+        );
+        let mut h = g.constant(3, 2, 0.1);
+        let mut marks = Vec::new();
+        let mut losses = Vec::new();
+        for t in 0..6u32 {
+            marks.push(g.mark());
+            let offsets = [0u32, 2, 3];
+            let idx = [t % 6, (t + 2) % 6, (t * 5 + 1) % 6];
+            let ex = g.embed_bag(table, None, &offsets, &idx);
+            let pre = g.linear_acc(h, w, Some(b), ex);
+            h = g.tanh(pre);
+            let y = g.linear(h, head, None);
+            losses.push(reduce(&mut g, y));
+        }
+        g.set_defer_param_grads(defer);
+        // Chunks of 2 steps from the end, each reaching 3 steps back.
+        for end in [6usize, 4, 2] {
+            let lowest = marks[end.saturating_sub(3)];
+            g.backward_from(&losses[end - 2..end], lowest);
+        }
+        g.flush_param_grads();
+        g.set_defer_param_grads(false);
+        drop(g);
+        tape.param_grads().to_vec()
+    };
+    let (a, b) = (run(false), run(true));
+    for (i, (x, y)) in a.iter().zip(&b).enumerate() {
+        assert!(x.amax() > 0.0, "param {i}: zero gradient");
+        assert!(
+            (x - y).amax() <= 1e-6 * (1.0 + x.amax()),
+            "param {i}: {x} vs {y}"
+        );
+    }
+}

@@ -227,6 +227,13 @@ pub struct Tape {
     /// Scratch of ops (not part of the record): a column sum, a leader per column.
     tmp_f32: Vec<f32>,
     tmp_u32: Vec<u32>,
+    /// Deferred parameter gradients (see [`Graph::set_defer_param_grads`]): per node, the sum of
+    /// the output gradients its backward passes received, turned into dW = (sum g) x^T (or the
+    /// embedding table's scatter) once by [`Graph::flush_param_grads`].
+    defer: bool,
+    deferred: Vec<Mat>,
+    deferred_init: Vec<bool>,
+    deferred_nodes: Vec<u32>,
 }
 
 impl Tape {
@@ -304,6 +311,8 @@ struct Sink<'s> {
     grads: &'s mut [Mat],
     init: &'s mut [bool],
     pgrads: &'s mut [Mat],
+    /// The parameter-weight part of this node's gradient was deferred: skip dW (or the table).
+    defer_w: bool,
 }
 
 impl Sink<'_> {
@@ -1094,6 +1103,56 @@ impl<'a> Graph<'a> {
     }
 
     /// Backpropagate from `seeds` (each seeded with gradient 1 everywhere), visiting only nodes
+    /// Defer the weight gradients of parameter layers (linear W, embedding tables) while on:
+    /// each backward pass adds a node's output gradient into a per-node sum instead of forming
+    /// dW = g x^T, and [`Graph::flush_param_grads`] forms (sum g) x^T once. Exact by linearity,
+    /// and the point of it for truncated BPTT (notes 4.3): there every step is covered by 2-3
+    /// overlapping windows, so the weight products drop from 100 to 40 per 40-step episode.
+    pub fn set_defer_param_grads(&mut self, on: bool) {
+        let t = &mut *self.tape;
+        t.defer = on;
+        for &i in &t.deferred_nodes {
+            t.deferred_init[i as usize] = false;
+        }
+        t.deferred_nodes.clear();
+    }
+
+    /// Turn the deferred sums into parameter gradients (added to the accumulated ones) and
+    /// clear them.
+    pub fn flush_param_grads(&mut self) {
+        let t = &mut *self.tape;
+        let nodes = std::mem::take(&mut t.deferred_nodes);
+        for &i in &nodes {
+            let i = i as usize;
+            let node = t.nodes[i];
+            let acc = &t.deferred[i];
+            let Some(p) = defer_target(&t.nodes, node) else {
+                continue;
+            };
+            match node.op {
+                Op::Linear { x, .. } => {
+                    let xv = val(&t.nodes, &t.values, self.params, x);
+                    gemm(&mut t.param_grads[p], 1.0, acc, false, xv, true, 1.0);
+                }
+                Op::EmbedBag { offsets, idx, .. } => {
+                    let d = node.rows;
+                    let (offs, ids) = (&t.u32s[offsets.range()], &t.u32s[idx.range()]);
+                    embed_scatter(
+                        d,
+                        offs,
+                        ids,
+                        acc.as_slice(),
+                        t.param_grads[p].as_mut_slice(),
+                    );
+                }
+                _ => {}
+            }
+            t.deferred_init[i] = false;
+        }
+        t.deferred_nodes = nodes;
+        t.deferred_nodes.clear();
+    }
+
     /// with index >= `lowest`: gradients stop at that mark. Truncated BPTT (notes 4.3) calls this
     /// once per chunk with the chunk's losses and the window's first node.
     pub fn backward_from(&mut self, seeds: &[Var], lowest: usize) {
@@ -1121,11 +1180,33 @@ impl<'a> Graph<'a> {
                 continue;
             }
             let mut g = std::mem::take(&mut t.grads[i]);
+            let defer_w = t.defer && defer_target(&t.nodes, node).is_some();
+            if defer_w {
+                if t.deferred.len() <= i {
+                    t.deferred.resize_with(i + 1, || Mat::zeros(0, 0));
+                    t.deferred_init.resize(i + 1, false);
+                }
+                let acc = &mut t.deferred[i];
+                if t.deferred_init[i] {
+                    kernel::zip3(
+                        acc.as_mut_slice(),
+                        g.as_slice(),
+                        g.as_slice(),
+                        |o, gg, _| o + gg,
+                    );
+                } else {
+                    reshape(acc, node.rows, node.cols, false);
+                    acc.copy_from(&g);
+                    t.deferred_init[i] = true;
+                    t.deferred_nodes.push(i as u32);
+                }
+            }
             let mut sink = Sink {
                 nodes: &t.nodes,
                 grads: &mut t.grads,
                 init: &mut t.grad_init,
                 pgrads: &mut t.param_grads,
+                defer_w,
             };
             let (y, values) = (&t.values[i], &t.values[..]);
             let (u, f, vars) = (&t.u32s[..], &t.f32s[..], &t.vars[..]);
@@ -1230,6 +1311,38 @@ fn clique_apply_fast(
     clique_apply(d, offs, snd, wts, x, out, first, sum)
 }
 
+/// The parameter whose gradient a node's backward would form from its output gradient and
+/// could defer: a linear layer's W or an embedding bag's table, when it is a parameter that
+/// takes a gradient.
+fn defer_target(nodes: &[Node], node: Node) -> Option<usize> {
+    let w = match node.op {
+        Op::Linear { w, .. } => w,
+        Op::EmbedBag { table, .. } => table,
+        _ => return None,
+    };
+    match nodes[w.index()] {
+        Node {
+            op: Op::Param(p),
+            needs_grad: true,
+            ..
+        } => Some(p.0),
+        _ => None,
+    }
+}
+
+/// The embedding table's gradient: column k of `dt` gets the sum of the gradient columns j
+/// whose bag holds word k.
+#[inline(always)]
+fn embed_scatter(d: usize, offs: &[u32], ids: &[u32], g: &[f32], dt: &mut [f32]) {
+    for (j, gc) in g.chunks_exact(d.max(1)).enumerate() {
+        for &k in &ids[offs[j] as usize..offs[j + 1] as usize] {
+            for (o, &x) in dt[k as usize * d..(k as usize + 1) * d].iter_mut().zip(gc) {
+                *o += x;
+            }
+        }
+    }
+}
+
 /// dW = g x^T, dx = W^T g, db = row sums of g (a linear layer's backward, whatever its base).
 #[inline(always)]
 fn linear_backward(
@@ -1241,7 +1354,9 @@ fn linear_backward(
     w: Var,
     b: Option<Var>,
 ) {
-    if let Some((dw, first)) = sink.get(w) {
+    if !sink.defer_w
+        && let Some((dw, first)) = sink.get(w)
+    {
         gemm(dw, 1.0, g, false, xv, true, if first { 0.0 } else { 1.0 });
     }
     if let Some((dx, first)) = sink.get(x) {
@@ -1320,17 +1435,11 @@ fn backward_op(
             idx,
         } => {
             let d = node.rows;
-            if let Some(dt) = sink.get_zeroed(table) {
+            if !sink.defer_w
+                && let Some(dt) = sink.get_zeroed(table)
+            {
                 let (offs, ids) = (&u32s[offsets.range()], &u32s[idx.range()]);
-                let dts = dt.as_mut_slice();
-                for (j, gc) in gs.chunks_exact(d.max(1)).enumerate() {
-                    for &k in &ids[offs[j] as usize..offs[j + 1] as usize] {
-                        for (o, &x) in dts[k as usize * d..(k as usize + 1) * d].iter_mut().zip(gc)
-                        {
-                            *o += x;
-                        }
-                    }
-                }
+                embed_scatter(d, offs, ids, gs, dt.as_mut_slice());
             }
             if let Some(b) = bias
                 && let Some((db, first)) = sink.get(b)

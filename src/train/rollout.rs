@@ -552,6 +552,9 @@ impl Shard {
             Bptt::Truncated { window, chunk } if model.comm_is_delayed() && chunk > 0 => {
                 // Chunks of `chunk` steps from the end; each chunk's losses flow back through at
                 // most `window` steps before its end (notes 4.3).
+                // The windows overlap, so each parameter product is formed once from the summed
+                // gradients of all windows instead of once per window (exact by linearity).
+                g.set_defer_param_grads(true);
                 let mut end = steps_run;
                 while end > 0 {
                     let start = end.saturating_sub(chunk);
@@ -565,6 +568,8 @@ impl Shard {
                     g.backward_from(&self.seeds, lowest);
                     end = start;
                 }
+                g.flush_param_grads();
+                g.set_defer_param_grads(false);
             }
             _ => g.backward_from(&self.loss_nodes, 0),
         }
