@@ -8,8 +8,11 @@
 //! Here the short operand `A` is read in place (its columns are contiguous: a weight matrix, or a
 //! layer's gradient), each element of the long operand `B` is broadcast once from wherever its
 //! strides put it, and a tile of up to 64 rows x 6..16 columns of `C` stays in registers for the
-//! whole inner dimension. Measured on the shapes (50 x 50 by 50 x 2,880): 77 against
-//! 49 GFLOP/s forward, 58 against 37 for the weight gradient.
+//! whole inner dimension. `commnet bench` times it against matrixmultiply in alternation on six
+//! of the crate's shapes: 1.2-1.6x matrixmultiply's rate on a hop, the encoder and both gradient
+//! shapes (for example 103 against 87 GFLOP/s forward and 91 against 63 for the weight gradient
+//! in one run; this VM's absolute rates drift by up to 2x), about equal on the LSTM's 200-row
+//! gate product.
 //!
 //! The kernel is chosen once per process: AVX-512F present and `COMMNET_SGEMM` not set to
 //! `matrixmultiply` (the benchmark's comparison switch). Results differ from matrixmultiply's
