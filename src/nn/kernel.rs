@@ -144,6 +144,78 @@ pub fn zip3(out: &mut [f32], x: &[f32], y: &[f32], f: impl Fn(f32, f32, f32) -> 
     }
 }
 
+/// Define a function compiled twice, for baseline x86-64 and for AVX-512, the latter chosen at
+/// run time (same operations in the same order, so the same results; the gain is 16-lane
+/// vectorisation of plain loops).
+macro_rules! wide_fn {
+    ($(#[$m:meta])* $vis:vis fn $name:ident ( $($arg:ident : $ty:ty),* $(,)? ) $body:block) => {
+        $(#[$m])*
+        $vis fn $name($($arg: $ty),*) {
+            #[cfg(target_arch = "x86_64")]
+            {
+                #[target_feature(enable = "avx512f")]
+                #[allow(clippy::too_many_arguments)]
+                unsafe fn wide($($arg: $ty),*) $body
+                if kernel() == Kernel::Avx512 {
+                    // SAFETY: AVX-512F was detected at run time (`kernel()`).
+                    unsafe { wide($($arg),*) };
+                    return;
+                }
+            }
+            $body
+        }
+    };
+}
+
+wide_fn! {
+    /// `out[:, j] += bias` for every column j of a column-major matrix with `bias.len()` rows.
+    pub fn add_cols(out: &mut [f32], bias: &[f32]) {
+        for col in out.chunks_exact_mut(bias.len().max(1)) {
+            for (o, &b) in col.iter_mut().zip(bias) {
+                *o += b;
+            }
+        }
+    }
+}
+
+wide_fn! {
+    /// `out[:, j] = x[:, j] + bias` (the tape's add_bias).
+    pub fn add_cols_from(out: &mut [f32], x: &[f32], bias: &[f32]) {
+        let r = bias.len().max(1);
+        for (o, xc) in out.chunks_exact_mut(r).zip(x.chunks_exact(r)) {
+            for ((o, &x), &b) in o.iter_mut().zip(xc).zip(bias) {
+                *o = x + b;
+            }
+        }
+    }
+}
+
+wide_fn! {
+    /// The embedding bag's forward: column j of `out` (d rows) is `bias` (or 0) plus the sum of
+    /// the table's columns `ids[offs[j]..offs[j + 1]]`.
+    pub fn embed_gather(
+        d: usize,
+        offs: &[u32],
+        ids: &[u32],
+        table: &[f32],
+        bias: Option<&[f32]>,
+        out: &mut [f32],
+    ) {
+        for (j, col) in out.chunks_exact_mut(d.max(1)).enumerate() {
+            match bias {
+                Some(b) => col.copy_from_slice(b),
+                None => col.fill(0.0),
+            }
+            for &k in &ids[offs[j] as usize..offs[j + 1] as usize] {
+                let e = &table[k as usize * d..(k as usize + 1) * d];
+                for (o, &x) in col.iter_mut().zip(e) {
+                    *o += x;
+                }
+            }
+        }
+    }
+}
+
 #[cfg(target_arch = "x86_64")]
 mod avx512 {
     use std::arch::x86_64::*;

@@ -665,12 +665,7 @@ impl<'a> Graph<'a> {
             if base.is_some() { 1.0 } else { 0.0 },
         );
         if let Some(b) = b {
-            let bv = val(nodes, values, params, b).as_slice();
-            for col in out.as_mut_slice().chunks_exact_mut(out_dim.max(1)) {
-                for (o, &bb) in col.iter_mut().zip(bv) {
-                    *o += bb;
-                }
-            }
+            kernel::add_cols(out.as_mut_slice(), val(nodes, values, params, b).as_slice());
         }
         self.finish(v, out)
     }
@@ -711,18 +706,7 @@ impl<'a> Graph<'a> {
         let bias_v = bias.map(|b| val(nodes, values, params, b).as_slice());
         let offs = &self.tape.u32s[offsets.range()];
         let ids = &self.tape.u32s[idx_s.range()];
-        for (j, col) in out.as_mut_slice().chunks_exact_mut(d.max(1)).enumerate() {
-            match bias_v {
-                Some(b) => col.copy_from_slice(b),
-                None => col.fill(0.0),
-            }
-            for &k in &ids[offs[j] as usize..offs[j + 1] as usize] {
-                let e = &t[k as usize * d..(k as usize + 1) * d];
-                for (o, &x) in col.iter_mut().zip(e) {
-                    *o += x;
-                }
-            }
-        }
+        kernel::embed_gather(d, offs, ids, t, bias_v, out.as_mut_slice());
         self.finish(v, out)
     }
 
@@ -735,15 +719,7 @@ impl<'a> Graph<'a> {
         let (nodes, values, params) = self.vals();
         let bv = val(nodes, values, params, b).as_slice();
         let xv = val(nodes, values, params, x).as_slice();
-        for (o, xc) in out
-            .as_mut_slice()
-            .chunks_exact_mut(r.max(1))
-            .zip(xv.chunks_exact(r.max(1)))
-        {
-            for ((o, &x), &bb) in o.iter_mut().zip(xc).zip(bv) {
-                *o = x + bb;
-            }
-        }
+        kernel::add_cols_from(out.as_mut_slice(), xv, bv);
         self.finish(v, out)
     }
 
@@ -757,9 +733,7 @@ impl<'a> Graph<'a> {
             val(nodes, values, params, a).as_slice(),
             val(nodes, values, params, b).as_slice(),
         );
-        for ((o, &x), &y) in out.as_mut_slice().iter_mut().zip(av).zip(bv) {
-            *o = f(x, y);
-        }
+        kernel::zip3(out.as_mut_slice(), av, bv, |_, x, y| f(x, y));
         self.finish(v, out)
     }
 
