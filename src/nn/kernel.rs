@@ -111,42 +111,31 @@ pub fn try_gemm(
     true
 }
 
-/// Apply `f` elementwise, `out[i] = f(x[i])`, compiled for AVX-512 when the CPU has it, so the
-/// rational tanh of `tensor::fast_tanh` runs 16 lanes wide instead of SSE's 4 (it was 9% of a
-/// step). Same results as the scalar loop: the same operations on each element.
-pub fn map(out: &mut [f32], x: &[f32], f: impl Fn(f32) -> f32) {
-    assert_eq!(out.len(), x.len(), "map: lengths differ");
-    #[cfg(target_arch = "x86_64")]
-    if kernel() == Kernel::Avx512 {
-        // SAFETY: AVX-512F was detected at run time; the function only iterates the slices.
-        unsafe { avx512::map(out, x, f) };
-        return;
-    }
-    for (o, &v) in out.iter_mut().zip(x) {
-        *o = f(v);
+wide_fn! {
+    /// Apply `f` elementwise, `out[i] = f(x[i])`, 16 lanes wide on AVX-512, so the rational tanh
+    /// of `tensor::fast_tanh` no longer runs at SSE's 4 (it was 9% of a step).
+    pub fn map(out: &mut [f32], x: &[f32], f: impl Fn(f32) -> f32) {
+        assert_eq!(out.len(), x.len(), "map: lengths differ");
+        for (o, &v) in out.iter_mut().zip(x) {
+            *o = f(v);
+        }
     }
 }
 
-/// `out[i] = f(out[i], x[i], y[i])` (backward passes of elementwise ops), AVX-512 when available.
-pub fn zip3(out: &mut [f32], x: &[f32], y: &[f32], f: impl Fn(f32, f32, f32) -> f32) {
-    assert!(
-        out.len() == x.len() && x.len() == y.len(),
-        "zip3: lengths differ"
-    );
-    #[cfg(target_arch = "x86_64")]
-    if kernel() == Kernel::Avx512 {
-        // SAFETY: AVX-512F was detected at run time; the function only iterates the slices.
-        unsafe { avx512::zip3(out, x, y, f) };
-        return;
-    }
-    for ((o, &a), &b) in out.iter_mut().zip(x).zip(y) {
-        *o = f(*o, a, b);
+wide_fn! {
+    /// `out[i] = f(out[i], x[i], y[i])` (elementwise ops and their backward passes).
+    pub fn zip3(out: &mut [f32], x: &[f32], y: &[f32], f: impl Fn(f32, f32, f32) -> f32) {
+        assert!(out.len() == x.len() && x.len() == y.len(), "zip3: lengths differ");
+        for ((o, &a), &b) in out.iter_mut().zip(x).zip(y) {
+            *o = f(*o, a, b);
+        }
     }
 }
 
 /// Define a function compiled twice, for baseline x86-64 and for AVX-512, the latter chosen at
 /// run time (same operations in the same order, so the same results; the gain is 16-lane
-/// vectorisation of plain loops).
+/// vectorisation of plain loops). The body is written once; its AVX-512 copy is a nested
+/// `#[target_feature]` function, called only after `kernel()` has detected the feature.
 macro_rules! wide_fn {
     ($(#[$m:meta])* $vis:vis fn $name:ident ( $($arg:ident : $ty:ty),* $(,)? ) $body:block) => {
         $(#[$m])*
@@ -154,10 +143,11 @@ macro_rules! wide_fn {
             #[cfg(target_arch = "x86_64")]
             {
                 #[target_feature(enable = "avx512f")]
-                #[allow(clippy::too_many_arguments)]
+                #[allow(clippy::too_many_arguments, unsafe_code)]
                 unsafe fn wide($($arg: $ty),*) $body
-                if kernel() == Kernel::Avx512 {
+                if $crate::nn::kernel::kernel() == $crate::nn::kernel::Kernel::Avx512 {
                     // SAFETY: AVX-512F was detected at run time (`kernel()`).
+                    #[allow(unsafe_code)]
                     unsafe { wide($($arg),*) };
                     return;
                 }
@@ -166,6 +156,7 @@ macro_rules! wide_fn {
         }
     };
 }
+pub(crate) use wide_fn;
 
 wide_fn! {
     /// `out[:, j] += bias` for every column j of a column-major matrix with `bias.len()` rows.
@@ -219,25 +210,6 @@ wide_fn! {
 #[cfg(target_arch = "x86_64")]
 mod avx512 {
     use std::arch::x86_64::*;
-
-    #[target_feature(enable = "avx512f")]
-    pub(super) unsafe fn map(out: &mut [f32], x: &[f32], f: impl Fn(f32) -> f32) {
-        for (o, &v) in out.iter_mut().zip(x) {
-            *o = f(v);
-        }
-    }
-
-    #[target_feature(enable = "avx512f")]
-    pub(super) unsafe fn zip3(
-        out: &mut [f32],
-        x: &[f32],
-        y: &[f32],
-        f: impl Fn(f32, f32, f32) -> f32,
-    ) {
-        for ((o, &a), &b) in out.iter_mut().zip(x).zip(y) {
-            *o = f(*o, a, b);
-        }
-    }
 
     /// One tile: rows `16 V` (masked) x `NR` columns of C, accumulated over the whole of k.
     #[inline(always)]

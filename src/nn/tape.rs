@@ -12,7 +12,7 @@
 //!
 //! Layout: one column per agent (see [`super::tensor`]).
 
-use super::kernel;
+use super::kernel::{self, wide_fn};
 use super::params::{ParamId, Params};
 use super::tensor::{Mat, fast_sigmoid, fast_tanh, gemm, reshape};
 
@@ -1185,28 +1185,7 @@ impl<'a> Graph<'a> {
             let (y, values) = (&t.values[i], &t.values[..]);
             let (u, f, vars) = (&t.u32s[..], &t.f32s[..], &t.vars[..]);
             let tmp = &mut t.tmp_f32;
-            #[cfg(target_arch = "x86_64")]
-            if kernel::kernel() == kernel::Kernel::Avx512 {
-                // SAFETY: AVX-512F was detected at run time (kernel::kernel).
-                #[allow(unsafe_code)]
-                unsafe {
-                    backward_op_avx512(
-                        node,
-                        &mut g,
-                        y,
-                        values,
-                        self.params,
-                        u,
-                        f,
-                        vars,
-                        &mut sink,
-                        tmp,
-                    )
-                };
-                t.grads[i] = g;
-                continue;
-            }
-            backward_op(
+            backward_op_fast(
                 node,
                 &mut g,
                 y,
@@ -1223,66 +1202,42 @@ impl<'a> Graph<'a> {
     }
 }
 
-/// [`backward_op`] compiled for AVX-512, so its elementwise loops (activation derivatives,
-/// the embedding-bag scatter, the communication mean) run 16 lanes wide; same operations in the
-/// same order, so bit-identical results.
-#[cfg(target_arch = "x86_64")]
-#[allow(clippy::too_many_arguments, unsafe_code)]
-#[target_feature(enable = "avx512f")]
-unsafe fn backward_op_avx512(
-    node: Node,
-    g: &mut Mat,
-    y: &Mat,
-    values: &[Mat],
-    params: &Params,
-    u32s: &[u32],
-    f32s: &[f32],
-    vars: &[Var],
-    sink: &mut Sink<'_>,
-    tmp: &mut Vec<f32>,
-) {
-    backward_op(node, g, y, values, params, u32s, f32s, vars, sink, tmp)
-}
-
-/// [`clique_apply`] compiled for AVX-512 (see [`backward_op_avx512`]).
-#[cfg(target_arch = "x86_64")]
-#[allow(clippy::too_many_arguments, unsafe_code)]
-#[target_feature(enable = "avx512f")]
-unsafe fn clique_apply_avx512(
-    d: usize,
-    offs: &[u32],
-    snd: &[u32],
-    wts: &[f32],
-    x: &[f32],
-    out: &mut [f32],
-    first: bool,
-    sum: &mut Vec<f32>,
-) {
-    clique_apply(d, offs, snd, wts, x, out, first, sum)
-}
-
-/// Dispatch to [`clique_apply_avx512`] when the CPU has AVX-512F.
-#[allow(clippy::too_many_arguments)]
-fn clique_apply_fast(
-    d: usize,
-    offs: &[u32],
-    snd: &[u32],
-    wts: &[f32],
-    x: &[f32],
-    out: &mut [f32],
-    first: bool,
-    sum: &mut Vec<f32>,
-) {
-    #[cfg(target_arch = "x86_64")]
-    if kernel::kernel() == kernel::Kernel::Avx512 {
-        // SAFETY: AVX-512F was detected at run time (kernel::kernel).
-        #[allow(unsafe_code)]
-        unsafe {
-            clique_apply_avx512(d, offs, snd, wts, x, out, first, sum)
-        };
-        return;
+wide_fn! {
+    /// [`backward_op`] with an AVX-512 build, so its elementwise loops (activation derivatives,
+    /// the embedding-bag scatter, the communication mean) run 16 lanes wide; same operations in
+    /// the same order, so bit-identical results.
+    #[allow(clippy::too_many_arguments)]
+    fn backward_op_fast(
+        node: Node,
+        g: &mut Mat,
+        y: &Mat,
+        values: &[Mat],
+        params: &Params,
+        u32s: &[u32],
+        f32s: &[f32],
+        vars: &[Var],
+        sink: &mut Sink<'_>,
+        tmp: &mut Vec<f32>,
+    ) {
+        backward_op(node, g, y, values, params, u32s, f32s, vars, sink, tmp)
     }
-    clique_apply(d, offs, snd, wts, x, out, first, sum)
+}
+
+wide_fn! {
+    /// [`clique_apply`] with an AVX-512 build (see [`backward_op_fast`]).
+    #[allow(clippy::too_many_arguments)]
+    fn clique_apply_fast(
+        d: usize,
+        offs: &[u32],
+        snd: &[u32],
+        wts: &[f32],
+        x: &[f32],
+        out: &mut [f32],
+        first: bool,
+        sum: &mut Vec<f32>,
+    ) {
+        clique_apply(d, offs, snd, wts, x, out, first, sum)
+    }
 }
 
 /// The parameter whose gradient a node's backward would form from its output gradient and
