@@ -54,12 +54,17 @@ fn avx512_available() -> bool {
     }
 }
 
+/// Whether [`try_gemm`] takes an m-row product with inner dimension k: the AVX-512 kernel is in
+/// use, and not a long inner dimension with more than 64 rows (there matrixmultiply's cache
+/// blocking wins, 50 against 45 GFLOP/s at 200 x 2,880 x 50).
+pub fn suits(m: usize, k: usize) -> bool {
+    kernel() == Kernel::Avx512 && !(k > 512 && m > 64)
+}
+
 /// `c = alpha * A * B + beta * c` with `A` m x k column-major (column p at `a[p * lda..]`),
 /// `B` k x n with element (p, j) at `b[p * rsb + j * csb]`, `c` m x n column-major (`ldc`).
-/// With `beta == 0` the old contents of `c` are not read. Returns false, touching nothing, when
-/// the AVX-512 kernel is not in use or the shape suits matrixmultiply better (long inner
-/// dimension with more than 64 rows: there matrixmultiply's cache blocking wins, 50 against 45
-/// GFLOP/s at 200 x 2,880 x 50).
+/// With `beta == 0` the old contents of `c` are not read. Returns false, touching nothing, unless
+/// [`suits`] (the caller then uses matrixmultiply).
 #[allow(clippy::too_many_arguments)]
 pub fn try_gemm(
     m: usize,
@@ -75,7 +80,7 @@ pub fn try_gemm(
     c: &mut [f32],
     ldc: usize,
 ) -> bool {
-    if kernel() != Kernel::Avx512 || (k > 512 && m > 64) {
+    if !suits(m, k) {
         return false;
     }
     if m == 0 || n == 0 || k == 0 {

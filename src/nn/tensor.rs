@@ -123,8 +123,8 @@ fn gemm_fast(
     beta: f32,
     (m, k, n): (usize, usize, usize),
 ) -> bool {
-    use super::kernel::{Kernel, kernel, try_gemm};
-    if kernel() != Kernel::Avx512 {
+    use super::kernel::{suits, try_gemm};
+    if !suits(m, k) {
         return false;
     }
     // B's element (p, j): b[p + j nrows] as given, b[j + p nrows] transposed.
@@ -147,7 +147,7 @@ fn gemm_fast(
         );
     }
     if m * k > 1 << 16 {
-        return false;
+        return false; // a large A: transposing it would cost what packing does
     }
     thread_local! {
         static AT: std::cell::RefCell<Vec<f32>> = const { std::cell::RefCell::new(Vec::new()) };
