@@ -212,6 +212,20 @@ wide_fn! {
     }
 }
 
+wide_fn! {
+    /// The embedding table's gradient, the adjoint of [`embed_gather`]: column k of `dt` gets the
+    /// sum of the gradient columns j whose bag holds word k.
+    pub fn embed_scatter(d: usize, offs: &[u32], ids: &[u32], g: &[f32], dt: &mut [f32]) {
+        for (j, gc) in g.chunks_exact(d.max(1)).enumerate() {
+            for &k in &ids[offs[j] as usize..offs[j + 1] as usize] {
+                for (o, &x) in dt[k as usize * d..(k as usize + 1) * d].iter_mut().zip(gc) {
+                    *o += x;
+                }
+            }
+        }
+    }
+}
+
 #[cfg(target_arch = "x86_64")]
 mod avx512 {
     use std::arch::x86_64::*;

@@ -1111,7 +1111,7 @@ impl<'a> Graph<'a> {
                 Op::EmbedBag { offsets, idx, .. } => {
                     let d = node.rows;
                     let (offs, ids) = (&t.u32s[offsets.range()], &t.u32s[idx.range()]);
-                    embed_scatter(
+                    kernel::embed_scatter(
                         d,
                         offs,
                         ids,
@@ -1259,19 +1259,6 @@ fn defer_target(nodes: &[Node], node: Node) -> Option<usize> {
     }
 }
 
-/// The embedding table's gradient: column k of `dt` gets the sum of the gradient columns j
-/// whose bag holds word k.
-#[inline(always)]
-fn embed_scatter(d: usize, offs: &[u32], ids: &[u32], g: &[f32], dt: &mut [f32]) {
-    for (j, gc) in g.chunks_exact(d.max(1)).enumerate() {
-        for &k in &ids[offs[j] as usize..offs[j + 1] as usize] {
-            for (o, &x) in dt[k as usize * d..(k as usize + 1) * d].iter_mut().zip(gc) {
-                *o += x;
-            }
-        }
-    }
-}
-
 /// dW = g x^T, dx = W^T g, db = row sums of g (a linear layer's backward, whatever its base).
 #[inline(always)]
 fn linear_backward(
@@ -1368,7 +1355,7 @@ fn backward_op(
                 && let Some(dt) = sink.get_zeroed(table)
             {
                 let (offs, ids) = (&u32s[offsets.range()], &u32s[idx.range()]);
-                embed_scatter(d, offs, ids, gs, dt.as_mut_slice());
+                kernel::embed_scatter(d, offs, ids, gs, dt.as_mut_slice());
             }
             if let Some(b) = bias
                 && let Some((db, first)) = sink.get(b)
