@@ -332,7 +332,6 @@ fn deferred_param_grads_equal_immediate_ones() {
         }
         g.flush_param_grads();
         g.set_defer_param_grads(false);
-        drop(g);
         tape.param_grads().to_vec()
     };
     let (a, b) = (run(false), run(true));
