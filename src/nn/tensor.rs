@@ -130,21 +130,10 @@ fn gemm_fast(
     // B's element (p, j): b[p + j nrows] as given, b[j + p nrows] transposed.
     let (rsb, csb) = if tb { (b.nrows(), 1) } else { (1, b.nrows()) };
     let ldc = c.nrows();
+    let (bs, cs) = (b.as_slice(), c.as_mut_slice());
+    let mut run = |av: &[f32]| try_gemm(m, k, n, alpha, av, m, bs, rsb, csb, beta, cs, ldc);
     if !ta {
-        return try_gemm(
-            m,
-            k,
-            n,
-            alpha,
-            a.as_slice(),
-            m,
-            b.as_slice(),
-            rsb,
-            csb,
-            beta,
-            c.as_mut_slice(),
-            ldc,
-        );
+        return run(a.as_slice());
     }
     if m * k > 1 << 16 {
         return false; // a large A: transposing it would cost what packing does
@@ -162,20 +151,7 @@ fn gemm_fast(
                 at[i + p * m] = av[p + i * k];
             }
         }
-        try_gemm(
-            m,
-            k,
-            n,
-            alpha,
-            at,
-            m,
-            b.as_slice(),
-            rsb,
-            csb,
-            beta,
-            c.as_mut_slice(),
-            ldc,
-        )
+        run(at)
     })
 }
 
