@@ -244,3 +244,69 @@ fn every_preset_builds_and_takes_a_training_step() {
         assert_ne!(before, weights(&t), "{name}: the update moved the weights");
     }
 }
+
+/// Untouched recurrent slots share one column per episode (`train::rollout`): the episodes, the
+/// loss and the gradient must be those of the all-slot layout, for broadcast and local
+/// communication, LSTM and RNN, with and without communication.
+#[test]
+fn pristine_slots_sharing_a_column_change_nothing_but_the_work() {
+    for preset in [
+        "traffic-medium-commnet-lstm",
+        "traffic-hard-commnet-rnn-local",
+        "traffic-medium-independent-rnn",
+    ] {
+        let cfg = presets::load(preset)
+            .unwrap()
+            .with_overrides(&[
+                "train.episodes_per_update=24".into(),
+                "model.hidden=12".into(),
+                "seed=5".into(),
+            ])
+            .unwrap();
+        let mut shared = Trainer::new(cfg.clone(), 1).unwrap();
+        let mut full = Trainer::new(cfg, 1).unwrap();
+        full.set_share_pristine(false);
+        for update in 0..2 {
+            let a = shared.update_once().unwrap();
+            let b = full.update_once().unwrap();
+            let what = format!("{preset}, update {update}");
+            assert_eq!(a.successes, b.successes, "{what}: successes");
+            assert_eq!(a.reward, b.reward, "{what}: rewards");
+            assert_eq!(a.agent_steps, b.agent_steps, "{what}: agent-steps");
+            assert!(
+                (a.loss - b.loss).abs() <= 1e-5 * b.loss.abs().max(1.0),
+                "{what}: loss {} vs {}",
+                a.loss,
+                b.loss
+            );
+            assert!(
+                (a.baseline_sq - b.baseline_sq).abs() <= 1e-5 * b.baseline_sq.max(1.0),
+                "{what}: baseline error"
+            );
+            // Early in the curriculum most slots have never held a car.
+            assert!(
+                (a.columns as f64) < 0.75 * b.columns as f64,
+                "{what}: {} columns shared against {} in full",
+                a.columns,
+                b.columns
+            );
+            for (k, (ga, gb)) in shared
+                .last_gradients()
+                .iter()
+                .zip(full.last_gradients())
+                .enumerate()
+            {
+                let scale = gb.as_slice().iter().fold(0f32, |m, x| m.max(x.abs()));
+                let diff = ga
+                    .as_slice()
+                    .iter()
+                    .zip(gb.as_slice())
+                    .fold(0f32, |m, (x, y)| m.max((x - y).abs()));
+                assert!(
+                    diff <= 1e-4 * scale + 1e-7,
+                    "{what}: parameter {k} gradient differs by {diff} (scale {scale})"
+                );
+            }
+        }
+    }
+}

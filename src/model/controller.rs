@@ -477,12 +477,10 @@ impl Controller {
                 }
                 let h = if lstm {
                     let c_prev = carry.c.unwrap_or_else(|| g.constant(d, n, cfg.init_hidden));
-                    let gates = g.lstm_gates(pre);
-                    let c = g.lstm_cell(gates, c_prev);
-                    out_carry.c = Some(c);
-                    let tc = g.lstm_hidden(gates, c);
                     // The LSTM's own nonlinearity: h = sigma(c) * o with sigma = tanh.
-                    tc
+                    let (h, c) = g.lstm(pre, c_prev);
+                    out_carry.c = Some(c);
+                    h
                 } else {
                     self.act(g, pre)
                 };

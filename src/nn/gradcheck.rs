@@ -217,12 +217,33 @@ fn grad_comm_mean_broadcast_and_local() {
 #[test]
 fn grad_lstm_cell() {
     let p = rand_params(&[("pre", 8, 3), ("c_prev", 2, 3)], 8);
-    check("lstm", p, |g| {
+    check("lstm", p.clone(), |g| {
         let (pre, c0) = (g.param(ParamId(0)), g.param(ParamId(1)));
-        let gates = g.lstm_gates(pre);
-        let c = g.lstm_cell(gates, c0);
-        let h = g.lstm_hidden(gates, c);
+        let (h, c) = g.lstm(pre, c0);
         g.concat(&[h, c])
+    });
+    // Only c used: the h node gets no gradient and the cell must do without it.
+    check("lstm, c only", p.clone(), |g| {
+        let (pre, c0) = (g.param(ParamId(0)), g.param(ParamId(1)));
+        g.lstm(pre, c0).1
+    });
+    check("lstm, h only", p.clone(), |g| {
+        let (pre, c0) = (g.param(ParamId(0)), g.param(ParamId(1)));
+        g.lstm(pre, c0).0
+    });
+    // Two steps: c_1 gets gradient from step 2's cell and from its own h.
+    let p2 = rand_params(&[("pre", 8, 3), ("c_prev", 2, 3), ("pre2", 8, 3)], 18);
+    check("lstm, two steps", p2, |g| {
+        let (pre, c0, pre2) = (
+            g.param(ParamId(0)),
+            g.param(ParamId(1)),
+            g.param(ParamId(2)),
+        );
+        let (h1, c1) = g.lstm(pre, c0);
+        let mix = g.concat(&[h1, h1, c1, h1]);
+        let pre2 = g.add(pre2, mix);
+        let (h2, c2) = g.lstm(pre2, c1);
+        g.concat(&[h1, h2, c2])
     });
 }
 

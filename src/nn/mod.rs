@@ -1,6 +1,7 @@
 //! `nn`: tensors, reverse-mode autodiff, parameters and optimisers. Depends on nothing above it.
 
 pub mod kernel;
+mod lstm_cell;
 pub mod optim;
 pub mod params;
 pub mod tape;

@@ -13,6 +13,7 @@
 //! Layout: one column per agent (see [`super::tensor`]).
 
 use super::kernel::{self, wide_fn};
+use super::lstm_cell;
 use super::params::{ParamId, Params};
 use super::tensor::{Mat, fast_sigmoid, fast_tanh, gemm, reshape};
 
@@ -94,6 +95,11 @@ enum Op {
     },
     LogSoftmax(Var),
     Gather {
+        x: Var,
+        idx: Span,
+    },
+    /// Column `c` of the output is column `idx[c]` of x (columns may repeat or be dropped).
+    GatherCols {
         x: Var,
         idx: Span,
     },
@@ -206,6 +212,31 @@ impl CommGraph {
         self.cliques = true;
     }
 
+    /// This graph over a new column numbering, into `out`: new receiver `c` takes old receiver
+    /// `old_of_new[c]`'s senders, renumbered by `new_of_old`, or none when `old_of_new[c]` is
+    /// [`CommGraph::NONE`]. Every sender must have a new number. A renumbering keeps a clique
+    /// partition one, so the broadcast flag carries over.
+    pub fn relabel(&self, old_of_new: &[u32], new_of_old: &[u32], out: &mut CommGraph) {
+        out.clear();
+        for &o in old_of_new {
+            if o != Self::NONE {
+                let o = o as usize;
+                let (a, b) = (self.offsets[o] as usize, self.offsets[o + 1] as usize);
+                for (&s, &w) in self.senders[a..b].iter().zip(&self.weights[a..b]) {
+                    let ns = new_of_old[s as usize];
+                    assert!(ns != Self::NONE, "relabel: sender {s} has no new column");
+                    out.senders.push(ns);
+                    out.weights.push(w);
+                }
+            }
+            out.offsets.push(out.senders.len() as u32);
+        }
+        out.cliques = self.cliques;
+    }
+
+    /// "No column" in [`CommGraph::relabel`]'s maps.
+    pub const NONE: u32 = u32::MAX;
+
     /// Whether [`CommGraph::broadcast`] built this graph (a clique partition).
     pub fn is_broadcast(&self) -> bool {
         self.cliques
@@ -313,6 +344,8 @@ struct Sink<'s> {
     pgrads: &'s mut [Mat],
     /// The parameter-weight part of this node's gradient was deferred: skip dW (or the table).
     defer_w: bool,
+    /// Index of the node being differentiated (the LSTM cell reads its h neighbour's gradient).
+    self_index: usize,
 }
 
 impl Sink<'_> {
@@ -903,10 +936,29 @@ impl<'a> Graph<'a> {
         self.finish(v, out)
     }
 
-    /// LSTM gate activations from the 4d x N pre-activation, in the original code's block order
-    /// [forget, input, output, candidate] (notes 3.1): sigmoid on the first three, tanh on the
-    /// candidate.
-    pub fn lstm_gates(&mut self, pre: Var) -> Var {
+    /// One LSTM cell (notes 3.1) from the 4d x N pre-activation, blocks in the original code's
+    /// order [forget, input, output, candidate], and the previous cell state: returns (h, c) with
+    /// c = f * c_prev + i * g and h = tanh(c) * o, where f, i, o are sigmoids and g a tanh.
+    ///
+    /// It is three nodes (gate activations, c, h) built back to back, but one backward pass: h's
+    /// node only hands its share to dc, and c's node then forms the whole pre-activation
+    /// gradient, all four blocks, reading dh from the h node next to it. That saves zeroing and
+    /// re-reading the 4d x N gate gradient, about a fifth of an LSTM step (see docs/results.md).
+    /// The gate node itself never receives a gradient, so it is not exposed.
+    pub fn lstm(&mut self, pre: Var, c_prev: Var) -> (Var, Var) {
+        let gates = self.lstm_gates(pre);
+        let c = self.lstm_cell(gates, c_prev);
+        let h = self.lstm_hidden(gates, c);
+        debug_assert_eq!(
+            h.index(),
+            c.index() + 1,
+            "lstm: h must follow c on the tape"
+        );
+        (h, c)
+    }
+
+    /// Gate activations: sigmoid on the first three blocks, tanh on the candidate.
+    fn lstm_gates(&mut self, pre: Var) -> Var {
         let (r, n) = self.shape(pre);
         assert_eq!(r % 4, 0, "lstm_gates: rows must be 4d");
         let d = r / 4;
@@ -914,23 +966,12 @@ impl<'a> Graph<'a> {
         let (v, mut out) = self.push(Op::LstmGates(pre), r, n, ng);
         let (nodes, values, params) = self.vals();
         let pv = val(nodes, values, params, pre).as_slice();
-        for (o, p) in out
-            .as_mut_slice()
-            .chunks_exact_mut(r.max(1))
-            .zip(pv.chunks_exact(r.max(1)))
-        {
-            for i in 0..3 * d {
-                o[i] = fast_sigmoid(p[i]);
-            }
-            for i in 3 * d..r {
-                o[i] = fast_tanh(p[i]);
-            }
-        }
+        lstm_cell::gates_forward(d, pv, out.as_mut_slice());
         self.finish(v, out)
     }
 
     /// LSTM cell state: c = f * c_prev + i * g.
-    pub fn lstm_cell(&mut self, gates: Var, c_prev: Var) -> Var {
+    fn lstm_cell(&mut self, gates: Var, c_prev: Var) -> Var {
         let (r, n) = self.shape(gates);
         let d = r / 4;
         assert_eq!(self.shape(c_prev), (d, n), "lstm_cell: c_prev shape");
@@ -941,17 +982,12 @@ impl<'a> Graph<'a> {
             val(nodes, values, params, gates).as_slice(),
             val(nodes, values, params, c_prev).as_slice(),
         );
-        for j in 0..n {
-            let g = &gv[j * r..(j + 1) * r];
-            for k in 0..d {
-                out[(k, j)] = g[k] * cv[j * d + k] + g[d + k] * g[3 * d + k];
-            }
-        }
+        lstm_cell::cell_forward(d, gv, cv, out.as_mut_slice());
         self.finish(v, out)
     }
 
     /// LSTM hidden state: h = tanh(c) * o.
-    pub fn lstm_hidden(&mut self, gates: Var, c: Var) -> Var {
+    fn lstm_hidden(&mut self, gates: Var, c: Var) -> Var {
         let (r, n) = self.shape(gates);
         let d = r / 4;
         assert_eq!(self.shape(c), (d, n), "lstm_hidden: c shape");
@@ -962,11 +998,7 @@ impl<'a> Graph<'a> {
             val(nodes, values, params, gates).as_slice(),
             val(nodes, values, params, c).as_slice(),
         );
-        for j in 0..n {
-            for k in 0..d {
-                out[(k, j)] = fast_tanh(cv[j * d + k]) * gv[j * r + 2 * d + k];
-            }
-        }
+        lstm_cell::hidden_forward(d, gv, cv, out.as_mut_slice());
         self.finish(v, out)
     }
 
@@ -1006,6 +1038,32 @@ impl<'a> Graph<'a> {
         let xv = val(nodes, values, params, x).as_slice();
         for (j, &i) in self.tape.u32s[span.range()].iter().enumerate() {
             out[(0, j)] = xv[j * r + i as usize];
+        }
+        self.finish(v, out)
+    }
+
+    /// Columns of `x` picked by `idx` (repeats allowed): out[:, c] = x[:, idx[c]]. The rollout
+    /// uses it to carry recurrent state between steps whose column sets differ, so that slots
+    /// which never held a car share one column (see `train::rollout`); the backward pass sums
+    /// the gradients of repeated columns.
+    pub fn gather_cols(&mut self, x: Var, idx: &[u32]) -> Var {
+        let (r, n) = self.shape(x);
+        assert!(
+            idx.iter().all(|&i| (i as usize) < n),
+            "gather_cols: index out of range"
+        );
+        let span = self.span_u32(idx);
+        let ng = self.needs(x);
+        let (v, mut out) = self.push(Op::GatherCols { x, idx: span }, r, idx.len(), ng);
+        let (nodes, values, params) = self.vals();
+        let xv = val(nodes, values, params, x).as_slice();
+        for (o, &i) in out
+            .as_mut_slice()
+            .chunks_exact_mut(r.max(1))
+            .zip(&self.tape.u32s[span.range()])
+        {
+            let i = i as usize;
+            o.copy_from_slice(&xv[i * r..(i + 1) * r]);
         }
         self.finish(v, out)
     }
@@ -1181,6 +1239,7 @@ impl<'a> Graph<'a> {
                 init: &mut t.grad_init,
                 pgrads: &mut t.param_grads,
                 defer_w,
+                self_index: i,
             };
             let (y, values) = (&t.values[i], &t.values[..]);
             let (u, f, vars) = (&t.u32s[..], &t.f32s[..], &t.vars[..]);
@@ -1475,76 +1534,56 @@ fn backward_op(
                 }
             }
         }
-        Op::LstmGates(pre) => {
-            let r = node.rows;
-            let d = r / 4;
-            if let Some((dp, first)) = sink.get(pre) {
-                let ys = y.as_slice();
-                for ((o, gc), yc) in dp
-                    .as_mut_slice()
-                    .chunks_exact_mut(r.max(1))
-                    .zip(gs.chunks_exact(r.max(1)))
-                    .zip(ys.chunks_exact(r.max(1)))
-                {
-                    for i in 0..3 * d {
-                        put(&mut o[i], gc[i] * yc[i] * (1.0 - yc[i]), first);
-                    }
-                    for i in 3 * d..r {
-                        put(&mut o[i], gc[i] * (1.0 - yc[i] * yc[i]), first);
-                    }
-                }
-            }
+        Op::LstmGates(_) => {
+            // Never reached: the cell's backward writes the pre-activation gradient directly
+            // (see `Graph::lstm`), so the gate node gets none.
+            unreachable!("lstm gate node received a gradient");
         }
         Op::LstmCell { gates, c_prev } => {
+            // gs = dc (from the next step's cell and from this step's h). The h node built
+            // right after this one holds dh; the gates' own derivatives are taken here.
             let d = node.rows;
-            let r = 4 * d;
+            let Op::LstmGates(pre) = sink.nodes[gates.index()].op else {
+                unreachable!("lstm cell without its gate node")
+            };
             let gv = v(gates).as_slice();
             let cv = v(c_prev).as_slice();
-            if let Some(dg) = sink.get_zeroed(gates) {
-                let dgs = dg.as_mut_slice();
-                for j in 0..node.cols {
-                    for k in 0..d {
-                        let gg = gs[j * d + k];
-                        dgs[j * r + k] += gg * cv[j * d + k];
-                        dgs[j * r + d + k] += gg * gv[j * r + 3 * d + k];
-                        dgs[j * r + 3 * d + k] += gg * gv[j * r + d + k];
-                    }
+            let me = sink.self_index;
+            let dh = match sink.nodes.get(me + 1) {
+                Some(Node {
+                    op: Op::LstmHidden { c, .. },
+                    ..
+                }) if c.index() == me && sink.init[me + 1] => {
+                    Some(std::mem::take(&mut sink.grads[me + 1]))
                 }
+                _ => None,
+            };
+            if let Some((dp, first)) = sink.get(pre) {
+                let dhs = match &dh {
+                    Some(m) => m.as_slice(),
+                    None => {
+                        tmp.clear();
+                        tmp.resize(gs.len(), 0.0);
+                        &tmp[..]
+                    }
+                };
+                lstm_cell::pre_backward(d, gv, cv, y.as_slice(), gs, dhs, dp.as_mut_slice(), first);
             }
             if let Some((dc, first)) = sink.get(c_prev) {
-                let dcs = dc.as_mut_slice();
-                for j in 0..node.cols {
-                    for k in 0..d {
-                        put(&mut dcs[j * d + k], gs[j * d + k] * gv[j * r + k], first);
-                    }
-                }
+                lstm_cell::c_prev_backward(d, gv, gs, dc.as_mut_slice(), first);
+            }
+            if let Some(dh) = dh {
+                sink.grads[me + 1] = dh;
             }
         }
         Op::LstmHidden { gates, c } => {
+            // Only dc here; the output gate's gradient is formed by the cell (see above), so this
+            // node's gradient buffer must stay intact until then.
             let d = node.rows;
-            let r = 4 * d;
             let gv = v(gates).as_slice();
             let cv = v(c).as_slice();
-            if let Some(dg) = sink.get_zeroed(gates) {
-                let dgs = dg.as_mut_slice();
-                for j in 0..node.cols {
-                    for k in 0..d {
-                        dgs[j * r + 2 * d + k] += gs[j * d + k] * fast_tanh(cv[j * d + k]);
-                    }
-                }
-            }
             if let Some((dc, first)) = sink.get(c) {
-                let dcs = dc.as_mut_slice();
-                for j in 0..node.cols {
-                    for k in 0..d {
-                        let tc = fast_tanh(cv[j * d + k]);
-                        put(
-                            &mut dcs[j * d + k],
-                            gs[j * d + k] * gv[j * r + 2 * d + k] * (1.0 - tc * tc),
-                            first,
-                        );
-                    }
-                }
+                lstm_cell::hidden_backward(d, gv, cv, gs, dc.as_mut_slice(), first);
             }
         }
         Op::LogSoftmax(x) => {
@@ -1569,6 +1608,18 @@ fn backward_op(
                 let dxs = dx.as_mut_slice();
                 for (j, &i) in u32s[idx.range()].iter().enumerate() {
                     dxs[j * r + i as usize] += gs[j];
+                }
+            }
+        }
+        Op::GatherCols { x, idx } => {
+            let r = node.rows;
+            if let Some(dx) = sink.get_zeroed(x) {
+                let dxs = dx.as_mut_slice();
+                for (gc, &i) in gs.chunks_exact(r.max(1)).zip(&u32s[idx.range()]) {
+                    let i = i as usize;
+                    for (o, &gg) in dxs[i * r..(i + 1) * r].iter_mut().zip(gc) {
+                        *o += gg;
+                    }
                 }
             }
         }

@@ -5,6 +5,16 @@
 //! feed-forward CommNet, every slot for recurrent modules), actions are sampled, the environments
 //! step. After the last step the returns are formed and the loss is backpropagated through the
 //! recorded tape. One shard runs per thread; their gradients are summed by the trainer.
+//!
+//! **Pristine slots share a column.** A recurrent slot that has never held a car sees no input,
+//! sends and hears nothing and has no loss, yet its state keeps evolving from the initial value
+//! (notes 3.2, point 5), and a car arriving in it inherits that state. That trajectory is the
+//! same for every such slot, so by default ([`Shard::share_pristine`]) a step holds the alive and
+//! once-used slots of each episode plus one representative of its untouched ones, and the state
+//! is carried between steps with [`Graph::gather_cols`](crate::nn::Graph::gather_cols). The
+//! network's outputs on alive agents and the gradients are those of the all-slot layout (the
+//! gradients up to summation order); early in the curriculum most slots are untouched, so this
+//! does a fraction of the work. Recording turns it off, to show every slot.
 
 use super::config::{BaselineConfig, Bptt, LossScale, Method, ReturnMode};
 use super::seeds;
@@ -48,6 +58,10 @@ pub struct ShardStats {
     /// Sum over alive (step, agent) of (R - b)^2, and their count.
     pub baseline_sq: f64,
     pub agent_steps: u64,
+    /// Columns the network was evaluated on, summed over steps (alive agents, plus the dead
+    /// slots a recurrent module must keep evolving).
+    #[serde(default)]
+    pub columns: u64,
     pub steps: u64,
     /// Sum over episodes of the steps they ran.
     pub episode_steps: u64,
@@ -69,6 +83,7 @@ impl ShardStats {
         self.reward += o.reward;
         self.baseline_sq += o.baseline_sq;
         self.agent_steps += o.agent_steps;
+        self.columns += o.columns;
         self.steps += o.steps;
         self.episode_steps += o.episode_steps;
         self.return_sum += o.return_sum;
@@ -136,6 +151,20 @@ pub struct Shard {
     /// wheel". Sampling still draws as usual, so everything else in the episode stays the same
     /// as without the override up to that step.
     pub overrides: Vec<(usize, usize, usize, u32)>,
+    /// Let untouched recurrent slots share one column per episode (see the module docs). On by
+    /// default; off when every slot's state is wanted (recordings).
+    pub share_pristine: bool,
+    /// Per slot (e * J + j): whether it has held a car in this episode.
+    touched: Vec<bool>,
+    /// Per slot, its column in the previous step, or `CommGraph::NONE`.
+    col_prev: Vec<u32>,
+    /// Per episode, the previous step's representative untouched column, or `NONE`.
+    rep_prev: Vec<u32>,
+    /// This step's old column per new column (`NONE` for none), old -> new, the gather map.
+    old_of_new: Vec<u32>,
+    new_of_old: Vec<u32>,
+    gather_map: Vec<u32>,
+    graph_tmp: CommGraph,
 }
 
 impl Shard {
@@ -176,6 +205,14 @@ impl Shard {
             loss_ranges: Vec::new(),
             seeds: Vec::new(),
             overrides: Vec::new(),
+            share_pristine: true,
+            touched: Vec::new(),
+            col_prev: Vec::new(),
+            rep_prev: Vec::new(),
+            old_of_new: Vec::new(),
+            new_of_old: Vec::new(),
+            gather_map: Vec::new(),
+            graph_tmp: CommGraph::default(),
         }
     }
 
@@ -226,6 +263,22 @@ impl Shard {
         let all_slots = model.needs_all_slots();
         let delayed = model.comm_is_delayed();
         let range = model.spec.cfg.comm_range;
+        // Only where the columns are free to move: not the fully-connected baseline (fixed slot
+        // order) nor discrete words (carried per slot).
+        let share = self.share_pristine
+            && all_slots
+            && delayed
+            && matches!(
+                model.spec.cfg.kind,
+                crate::model::ModelKind::CommNet | crate::model::ModelKind::Independent
+            );
+        const NONE: u32 = CommGraph::NONE;
+        self.touched.clear();
+        self.touched.resize(n_ep * j_slots, false);
+        self.col_prev.clear();
+        self.col_prev.resize(n_ep * j_slots, NONE);
+        self.rep_prev.clear();
+        self.rep_prev.resize(n_ep, NONE);
         for v in [
             &mut self.col_ep,
             &mut self.col_slot,
@@ -264,12 +317,31 @@ impl Shard {
             self.alive_now.clear();
             self.groups.clear();
             let col_start = self.col_ep.len();
+            self.old_of_new.clear();
+            self.gather_map.clear();
             for (e, env) in self.envs.iter().enumerate() {
                 let gstart = self.slots.len();
+                let mut rep_new = NONE;
                 for j in 0..j_slots {
                     let alive = !self.done[e] && env.active(j);
                     if !alive && !all_slots {
                         continue;
+                    }
+                    if share {
+                        let k = e * j_slots + j;
+                        self.touched[k] |= alive;
+                        if !self.touched[k] {
+                            if rep_new != NONE {
+                                continue; // represented by this episode's first untouched slot
+                            }
+                            rep_new = self.slots.len() as u32;
+                        }
+                        let old = self.col_prev[k];
+                        self.old_of_new.push(old);
+                        // A slot without a column last step was untouched then: it starts from
+                        // the representative's state.
+                        self.gather_map
+                            .push(if old != NONE { old } else { self.rep_prev[e] });
                     }
                     if alive {
                         env.observe(j, &mut self.idx);
@@ -285,19 +357,64 @@ impl Shard {
             }
             let n_cols = self.slots.len();
             stats.agent_steps += self.alive_now.iter().filter(|&&a| a).count() as u64;
+            stats.columns += n_cols as u64;
             // 2. This step's communication graph: the alive agents of the same episode, within
-            // range when local (Chebyshev distance, notes 3.2).
-            build_graph(
-                &mut self.graph_now,
-                &self.groups,
-                &self.alive_now,
-                range,
-                |c| {
-                    let e = self.col_ep[col_start + c] as usize;
-                    self.envs[e].position(self.col_slot[col_start + c] as usize)
-                },
-            );
+            // range when local (Chebyshev distance, notes 3.2). Recurrent modules hear last
+            // step's instead (built in 5.), renumbered here when the columns moved.
+            if !delayed {
+                build_graph(
+                    &mut self.graph_now,
+                    &self.groups,
+                    &self.alive_now,
+                    range,
+                    |c| {
+                        let e = self.col_ep[col_start + c] as usize;
+                        self.envs[e].position(self.col_slot[col_start + c] as usize)
+                    },
+                );
+            }
             let mark = g.mark();
+            if share && t == 0 {
+                // Nobody has been heard yet: an empty graph over this step's columns.
+                self.graph_prev.clear();
+                for _ in 0..n_cols {
+                    self.graph_prev.finish_receiver(true);
+                }
+            }
+            if share {
+                let n_old = self.graph_prev.n_receivers();
+                // Gather even when no column moved: every step then builds the same nodes, so
+                // each tape buffer keeps one role (and one size bound) across updates.
+                if t > 0 {
+                    self.new_of_old.clear();
+                    self.new_of_old.resize(n_old, NONE);
+                    for (c, &o) in self.old_of_new.iter().enumerate() {
+                        if o != NONE {
+                            self.new_of_old[o as usize] = c as u32;
+                        }
+                    }
+                    self.graph_prev.relabel(
+                        &self.old_of_new,
+                        &self.new_of_old,
+                        &mut self.graph_tmp,
+                    );
+                    std::mem::swap(&mut self.graph_prev, &mut self.graph_tmp);
+                    carry.h = carry.h.map(|h| g.gather_cols(h, &self.gather_map));
+                    carry.c = carry.c.map(|c| g.gather_cols(c, &self.gather_map));
+                }
+                self.col_prev.fill(NONE);
+                self.rep_prev.fill(NONE);
+                for c in 0..n_cols {
+                    let (e, j) = (
+                        self.col_ep[col_start + c] as usize,
+                        self.col_slot[col_start + c] as usize,
+                    );
+                    self.col_prev[e * j_slots + j] = c as u32;
+                    if !self.touched[e * j_slots + j] {
+                        self.rep_prev[e] = c as u32;
+                    }
+                }
+            }
             let graph = if delayed {
                 &self.graph_prev
             } else {
@@ -338,7 +455,11 @@ impl Shard {
                 for c in 0..n_cols {
                     let e = self.col_ep[col_start + c] as usize;
                     let col = &m.as_slice()[c * k..(c + 1) * k];
-                    let a = if plan.greedy {
+                    // Dead slots draw nothing, so the episode's random stream does not depend
+                    // on which dead slots the step holds (an action there is never applied).
+                    let a = if !self.alive_now[c] {
+                        0
+                    } else if plan.greedy {
                         argmax(col)
                     } else {
                         sample_log_probs(&mut self.rngs[e], col)

@@ -302,6 +302,20 @@ impl Trainer {
         }
     }
 
+    /// Whether untouched recurrent slots share a column in training and evaluation rollouts
+    /// (on by default; see `train::rollout`). Off reproduces the all-slot layout, which the
+    /// tests compare against.
+    pub fn set_share_pristine(&mut self, on: bool) {
+        for s in &mut self.shards {
+            s.share_pristine = on;
+        }
+    }
+
+    /// The summed (and clipped) gradient of the last update, in parameter order.
+    pub fn last_gradients(&self) -> &[Mat] {
+        &self.grads
+    }
+
     /// One update: roll out B episodes across the shards, sum their gradients, clip, step.
     pub fn update_once(&mut self) -> Result<ShardStats, TrainError> {
         let plans: Vec<UpdatePlan> = first_episodes(&self.shards)
@@ -565,6 +579,8 @@ impl Trainer {
     ) -> (ShardStats, Shard) {
         let mut shard = Shard::new((0..episodes).map(|_| make_env(&self.cfg.task)).collect());
         shard.overrides = overrides.to_vec();
+        // Observers (recordings, live views) are shown every slot's state.
+        shard.share_pristine = false;
         for e in &mut shard.envs {
             e.set_curriculum(hardness);
         }
