@@ -321,6 +321,7 @@ impl Controller {
     /// the message C h + b_C, formed on the sender side (MLP/RNN: the bias vanishes without
     /// neighbours), or for LSTM C mean(h) + b_C formed after the mean (the bias is always
     /// there), notes 3.2. Fully-connected: T applied to the episode's concatenated state.
+    /// `pre` plus what this hop hears from the others' `h` (nothing for the independent model).
     fn hear(
         &self,
         g: &mut Graph,
@@ -328,19 +329,29 @@ impl Controller {
         h: Var,
         b: &StepBatch,
         messages: &mut Vec<Var>,
-    ) -> Option<Var> {
+        pre: Var,
+    ) -> Var {
         if let Some((c, cb)) = m.c {
             let (c, cb) = (g.param(c), g.param(cb));
             if self.spec.cfg.module == ModuleKind::Lstm {
+                // The LSTM's C4 acts after the mean (notes 3.2), so it is one more product
+                // accumulated into the pre-activation.
                 messages.push(h);
                 let heard = g.comm(h, b.graph);
-                return Some(g.linear(heard, c, Some(cb)));
+                return g.linear_acc(heard, c, Some(cb), pre);
             }
             let msg = g.linear(h, c, Some(cb));
             messages.push(msg);
-            return Some(g.comm(msg, b.graph));
+            let heard = g.comm(msg, b.graph);
+            return g.add(pre, heard);
         }
-        m.t.map(|t| self.full_t(g, t, h, b.episodes))
+        match m.t {
+            Some(t) => {
+                let heard = self.full_t(g, t, h, b.episodes);
+                g.add(pre, heard)
+            }
+            None => pre,
+        }
     }
 
     /// Bag of the distinct words heard by each receiver (the OR of Eq. 5).
@@ -440,9 +451,7 @@ impl Controller {
                             let w = g.param(w);
                             // E x + W h + b_W in one node (the add fused into the product).
                             let mut pre = g.linear_acc(h, w, Some(wb), ex);
-                            if let Some(heard) = self.hear(g, m, h, b, &mut messages) {
-                                pre = g.add(pre, heard);
-                            }
+                            pre = self.hear(g, m, h, b, &mut messages, pre);
                             if let Some(prev) = words.last() {
                                 let prev: &WordChoice = prev;
                                 let ws = prev.words.clone();
@@ -468,9 +477,7 @@ impl Controller {
                 let (w, wb) = m.w.expect("recurrent cell has W");
                 let (w, wb) = (g.param(w), g.param(wb));
                 let mut pre = g.linear_acc(h_prev, w, Some(wb), ex);
-                if let Some(heard) = self.hear(g, m, h_prev, b, &mut messages) {
-                    pre = g.add(pre, heard);
-                }
+                pre = self.hear(g, m, h_prev, b, &mut messages, pre);
                 if let Some(pw) = prev_words {
                     let heard = self.talk_term(g, b.graph, pw, scratch);
                     pre = g.add(pre, heard);

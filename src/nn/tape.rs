@@ -396,7 +396,8 @@ impl Sink<'_> {
     fn get_zeroed(&mut self, v: Var) -> Option<&mut Mat> {
         self.get(v).map(|(g, first)| {
             if first {
-                g.fill(0.0);
+                // A slice fill is a memset; nalgebra's `fill` walks an iterator.
+                g.as_mut_slice().fill(0.0);
             }
             g
         })
@@ -686,7 +687,8 @@ impl<'a> Graph<'a> {
         let (v, mut out) = self.push(Op::Linear { x, w, b, base }, out_dim, n, ng);
         let (nodes, values, params) = self.vals();
         if let Some(base) = base {
-            out.copy_from(val(nodes, values, params, base));
+            out.as_mut_slice()
+                .copy_from_slice(val(nodes, values, params, base).as_slice());
         }
         gemm(
             &mut out,
@@ -1228,7 +1230,7 @@ impl<'a> Graph<'a> {
                     );
                 } else {
                     reshape(acc, node.rows, node.cols, false);
-                    acc.copy_from(&g);
+                    acc.as_mut_slice().copy_from_slice(g.as_slice());
                     t.deferred_init[i] = true;
                     t.deferred_nodes.push(i as u32);
                 }

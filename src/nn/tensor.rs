@@ -18,7 +18,7 @@ pub type Mat = DMatrix<f32>;
 pub fn reshape(m: &mut Mat, rows: usize, cols: usize, zero: bool) {
     if m.nrows() == rows && m.ncols() == cols {
         if zero {
-            m.fill(0.0);
+            m.as_mut_slice().fill(0.0);
         }
         return;
     }
