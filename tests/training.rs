@@ -310,3 +310,40 @@ fn pristine_slots_sharing_a_column_change_nothing_but_the_work() {
         }
     }
 }
+
+/// The same for a recurrent traffic model, whose columns move between steps (pristine slots
+/// share one): same seed and thread count, same episodes and weights.
+#[test]
+fn recurrent_traffic_training_is_deterministic() {
+    let cfg = |seed: u64| {
+        presets::load("traffic-medium-commnet-lstm")
+            .unwrap()
+            .with_overrides(&[
+                "train.episodes_per_update=24".into(),
+                "model.hidden=12".into(),
+                format!("seed={seed}"),
+            ])
+            .unwrap()
+    };
+    for threads in [1, 2] {
+        let mut a = Trainer::new(cfg(3), threads).unwrap();
+        let mut b = Trainer::new(cfg(3), threads).unwrap();
+        for _ in 0..3 {
+            assert_eq!(
+                a.update_once().unwrap(),
+                b.update_once().unwrap(),
+                "{threads} threads"
+            );
+        }
+        assert_eq!(
+            weights(&a),
+            weights(&b),
+            "{threads} threads: weights after 3 updates"
+        );
+        let mut c = Trainer::new(cfg(4), threads).unwrap();
+        for _ in 0..3 {
+            c.update_once().unwrap();
+        }
+        assert_ne!(weights(&a), weights(&c), "another seed gives another run");
+    }
+}
