@@ -1,5 +1,6 @@
 //! `train`: rollouts, losses, curricula and the training loop, on [`crate::model`].
 
+mod columns;
 pub mod config;
 pub mod presets;
 pub mod rollout;

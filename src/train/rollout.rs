@@ -11,11 +11,13 @@
 //! (notes 3.2, point 5), and a car arriving in it inherits that state. That trajectory is the
 //! same for every such slot, so by default ([`Shard::share_pristine`]) a step holds the alive and
 //! once-used slots of each episode plus one representative of its untouched ones, and the state
-//! is carried between steps with [`Graph::gather_cols`](crate::nn::Graph::gather_cols). The
+//! is carried between steps with [`Graph::gather_cols`](crate::nn::Graph::gather_cols)
+//! (the bookkeeping is `train::columns`). The
 //! network's outputs on alive agents and the gradients are those of the all-slot layout (the
 //! gradients up to summation order); early in the curriculum most slots are untouched, so this
 //! does a fraction of the work. Recording turns it off, to show every slot.
 
+use super::columns::SharedColumns;
 use super::config::{BaselineConfig, Bptt, LossScale, Method, ReturnMode};
 use super::seeds;
 use crate::envs::Env;
@@ -154,17 +156,7 @@ pub struct Shard {
     /// Let untouched recurrent slots share one column per episode (see the module docs). On by
     /// default; off when every slot's state is wanted (recordings).
     pub share_pristine: bool,
-    /// Per slot (e * J + j): whether it has held a car in this episode.
-    touched: Vec<bool>,
-    /// Per slot, its column in the previous step, or `CommGraph::NONE`.
-    col_prev: Vec<u32>,
-    /// Per episode, the previous step's representative untouched column, or `NONE`.
-    rep_prev: Vec<u32>,
-    /// This step's old column per new column (`NONE` for none), old -> new, the gather map.
-    old_of_new: Vec<u32>,
-    new_of_old: Vec<u32>,
-    gather_map: Vec<u32>,
-    graph_tmp: CommGraph,
+    shared: SharedColumns,
 }
 
 impl Shard {
@@ -206,13 +198,7 @@ impl Shard {
             seeds: Vec::new(),
             overrides: Vec::new(),
             share_pristine: true,
-            touched: Vec::new(),
-            col_prev: Vec::new(),
-            rep_prev: Vec::new(),
-            old_of_new: Vec::new(),
-            new_of_old: Vec::new(),
-            gather_map: Vec::new(),
-            graph_tmp: CommGraph::default(),
+            shared: SharedColumns::default(),
         }
     }
 
@@ -272,13 +258,7 @@ impl Shard {
                 model.spec.cfg.kind,
                 crate::model::ModelKind::CommNet | crate::model::ModelKind::Independent
             );
-        const NONE: u32 = CommGraph::NONE;
-        self.touched.clear();
-        self.touched.resize(n_ep * j_slots, false);
-        self.col_prev.clear();
-        self.col_prev.resize(n_ep * j_slots, NONE);
-        self.rep_prev.clear();
-        self.rep_prev.resize(n_ep, NONE);
+        self.shared.reset(n_ep, j_slots);
         for v in [
             &mut self.col_ep,
             &mut self.col_slot,
@@ -317,31 +297,17 @@ impl Shard {
             self.alive_now.clear();
             self.groups.clear();
             let col_start = self.col_ep.len();
-            self.old_of_new.clear();
-            self.gather_map.clear();
+            self.shared.begin_step();
             for (e, env) in self.envs.iter().enumerate() {
                 let gstart = self.slots.len();
-                let mut rep_new = NONE;
+                self.shared.begin_episode();
                 for j in 0..j_slots {
                     let alive = !self.done[e] && env.active(j);
                     if !alive && !all_slots {
                         continue;
                     }
-                    if share {
-                        let k = e * j_slots + j;
-                        self.touched[k] |= alive;
-                        if !self.touched[k] {
-                            if rep_new != NONE {
-                                continue; // represented by this episode's first untouched slot
-                            }
-                            rep_new = self.slots.len() as u32;
-                        }
-                        let old = self.col_prev[k];
-                        self.old_of_new.push(old);
-                        // A slot without a column last step was untouched then: it starts from
-                        // the representative's state.
-                        self.gather_map
-                            .push(if old != NONE { old } else { self.rep_prev[e] });
+                    if share && !self.shared.admit(e, j, alive) {
+                        continue;
                     }
                     if alive {
                         env.observe(j, &mut self.idx);
@@ -374,46 +340,15 @@ impl Shard {
                 );
             }
             let mark = g.mark();
-            if share && t == 0 {
-                // Nobody has been heard yet: an empty graph over this step's columns.
-                self.graph_prev.clear();
-                for _ in 0..n_cols {
-                    self.graph_prev.finish_receiver(true);
-                }
-            }
             if share {
-                let n_old = self.graph_prev.n_receivers();
-                // Gather even when no column moved: every step then builds the same nodes, so
-                // each tape buffer keeps one role (and one size bound) across updates.
-                if t > 0 {
-                    self.new_of_old.clear();
-                    self.new_of_old.resize(n_old, NONE);
-                    for (c, &o) in self.old_of_new.iter().enumerate() {
-                        if o != NONE {
-                            self.new_of_old[o as usize] = c as u32;
-                        }
-                    }
-                    self.graph_prev.relabel(
-                        &self.old_of_new,
-                        &self.new_of_old,
-                        &mut self.graph_tmp,
-                    );
-                    std::mem::swap(&mut self.graph_prev, &mut self.graph_tmp);
-                    carry.h = carry.h.map(|h| g.gather_cols(h, &self.gather_map));
-                    carry.c = carry.c.map(|c| g.gather_cols(c, &self.gather_map));
-                }
-                self.col_prev.fill(NONE);
-                self.rep_prev.fill(NONE);
-                for c in 0..n_cols {
-                    let (e, j) = (
-                        self.col_ep[col_start + c] as usize,
-                        self.col_slot[col_start + c] as usize,
-                    );
-                    self.col_prev[e * j_slots + j] = c as u32;
-                    if !self.touched[e * j_slots + j] {
-                        self.rep_prev[e] = c as u32;
-                    }
-                }
+                self.shared.carry_over(
+                    t,
+                    &mut g,
+                    &mut carry,
+                    &mut self.graph_prev,
+                    &self.col_ep[col_start..],
+                    &self.col_slot[col_start..],
+                );
             }
             let graph = if delayed {
                 &self.graph_prev
