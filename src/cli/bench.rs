@@ -257,13 +257,16 @@ fn run_only(a: &BenchArgs) -> Result<bool> {
     if let Some(n) = a.train_only {
         let mut tr = Trainer::new(presets::load(&a.preset)?, a.threads)?;
         tr.set_hardness(a.hardness);
-        let (eps, steps, dt) = measure(&mut tr, n)?;
+        let m = measure(&mut tr, n)?;
         println!(
-            "train-only: {} h = {:.1}, {} thread(s): {eps:.0} episodes/s, {steps:.0} agent-steps/s, {:.1} ms/update",
+            "train-only: {} h = {:.1}, {} thread(s): {:.0} episodes/s, {:.0} agent-steps/s, {:.1} ms/update, columns {:.0} % of slots",
             a.preset,
             a.hardness,
             a.threads,
-            dt * 1e3
+            m.episodes_per_s,
+            m.agent_steps_per_s,
+            m.seconds_per_update * 1e3,
+            m.columns * 100.0
         );
         return Ok(true);
     }
@@ -427,53 +430,70 @@ pub fn run(a: &BenchArgs) -> Result<()> {
         for threads in [1usize, 2] {
             let cfg = presets::load(name)?;
             let mut tr = Trainer::new(cfg, threads)?;
-            let (eps, steps, dt) = measure(&mut tr, updates)?;
+            let m = measure(&mut tr, updates)?;
             println!(
                 "  {name:<28} {threads} thread{}: {:>9.0} episodes/s  {:>10.0} agent-steps/s  ({:.1} ms/update of {} episodes)",
                 if threads == 1 { " " } else { "s" },
-                eps,
-                steps,
-                dt * 1e3,
+                m.episodes_per_s,
+                m.agent_steps_per_s,
+                m.seconds_per_update * 1e3,
                 tr.cfg.train.episodes_per_update
             );
         }
     }
     println!(
-        "== training throughput, traffic junction medium, B = 288 (alive agents only in agent-steps)"
+        "== training throughput, traffic junction, B = 288 (alive agents only in agent-steps; columns: those the network evaluated, per slot)"
     );
     let updates = if a.quick { 2 } else { 10 };
-    for name in ["traffic-medium-commnet-mlp", "traffic-medium-commnet-lstm"] {
+    for name in [
+        "traffic-medium-commnet-mlp",
+        "traffic-medium-commnet-lstm",
+        "traffic-hard-commnet-rnn",
+    ] {
         for threads in [1usize, 2] {
             let mut per_h = Vec::new();
             for h in [0.0f64, 0.5, 1.0] {
                 let cfg = presets::load(name)?;
                 let mut tr = Trainer::new(cfg, threads)?;
                 tr.set_hardness(h);
-                let (eps, steps, dt) = measure(&mut tr, updates)?;
-                per_h.push(eps);
+                let m = measure(&mut tr, updates)?;
+                per_h.push(m.episodes_per_s);
                 println!(
-                    "  {name:<28} {threads} thread{} curriculum h = {h:.1}: {:>7.0} episodes/s  {:>9.0} agent-steps/s  ({:.0} ms/update)",
+                    "  {name:<28} {threads} thread{} curriculum h = {h:.1}: {:>7.0} episodes/s  {:>9.0} agent-steps/s  ({:.0} ms/update, columns {:.0} %)",
                     if threads == 1 { " " } else { "s" },
-                    eps,
-                    steps,
-                    dt * 1e3
+                    m.episodes_per_s,
+                    m.agent_steps_per_s,
+                    m.seconds_per_update * 1e3,
+                    m.columns * 100.0
                 );
             }
             // The paper's protocol: 100 epochs at h = 0, 100 rising (about h = 0.5 on average), 100 at
             // h = 1; 100 updates of 288 episodes each.
             let secs: f64 = per_h.iter().map(|e| 100.0 * 100.0 * 288.0 / e).sum();
             println!(
-                "  {name:<28} {threads} thread{}: full protocol (300 x 100 x 288 = 8.64M episodes) about {:.0} min",
+                "  {name:<28} {threads} thread{}: full protocol (300 x 100 x 288 = 8.64M episodes) about {:.0} min, {:.0} episodes/s over it",
                 if threads == 1 { " " } else { "s" },
-                secs / 60.0
+                secs / 60.0,
+                300.0 * 100.0 * 288.0 / secs
             );
         }
     }
     Ok(())
 }
 
-/// Run `updates` updates after three warm-up ones; (episodes/s, alive agent-steps/s, s per update).
-fn measure(tr: &mut Trainer, updates: usize) -> Result<(f64, f64, f64)> {
+/// What [`measure`] reports.
+struct Throughput {
+    episodes_per_s: f64,
+    /// Alive agents only.
+    agent_steps_per_s: f64,
+    seconds_per_update: f64,
+    /// Columns the network evaluated per step, as a share of all slots (below 1 for recurrent
+    /// models because untouched slots share a column; the alive share for feed-forward ones).
+    columns: f64,
+}
+
+/// Run `updates` updates after three warm-up ones.
+fn measure(tr: &mut Trainer, updates: usize) -> Result<Throughput> {
     // Warm-up: the tape's buffers grow to their working size over the first updates (page
     // faults measured: the same count after 2 updates as after 10), which a long training run
     // pays once; 3 updates leave the LSTM 15 % faster per update than 1 did.
@@ -482,18 +502,22 @@ fn measure(tr: &mut Trainer, updates: usize) -> Result<(f64, f64, f64)> {
     }
     let start = Instant::now();
     let mut eps = 0usize;
-    let mut agent_steps = 0u64;
+    let (mut agent_steps, mut columns, mut slot_steps) = (0u64, 0u64, 0u64);
+    let n_slots = tr.model.spec.task.n_slots as u64;
     for _ in 0..updates {
         let s = tr.update_once()?;
         eps += s.episodes;
         agent_steps += s.agent_steps;
+        columns += s.columns;
+        slot_steps += s.episode_steps * n_slots;
     }
     let dt = start.elapsed().as_secs_f64();
-    Ok((
-        eps as f64 / dt,
-        agent_steps as f64 / dt,
-        dt / updates as f64,
-    ))
+    Ok(Throughput {
+        episodes_per_s: eps as f64 / dt,
+        agent_steps_per_s: agent_steps as f64 / dt,
+        seconds_per_update: dt / updates as f64,
+        columns: columns as f64 / slot_steps.max(1) as f64,
+    })
 }
 
 #[cfg(test)]
