@@ -634,10 +634,10 @@ impl Env for TrafficJunction {
         let side = 2 * v + 1;
         let n_words = st.vocab.len() as u32;
         let start = out.len();
-        for (s, car) in self.slots.iter().enumerate() {
-            if !car.active {
-                continue;
-            }
+        out.reserve(4 * self.order.len() + (side * side) as usize);
+        // Active cars only (the arrival list); the order does not matter, the tail is sorted.
+        for &s in &self.order {
+            let car = &self.slots[s];
             let (y, x) = self.cell_of(car);
             let (dy, dx) = (y - cy, x - cx);
             if dy.abs() > v || dx.abs() > v {
