@@ -328,15 +328,13 @@ impl Shard {
             // range when local (Chebyshev distance, notes 3.2). Recurrent modules hear last
             // step's instead (built in 5.), renumbered here when the columns moved.
             if !delayed {
+                let (col_ep, col_slot) = (&self.col_ep[col_start..], &self.col_slot[col_start..]);
                 build_graph(
                     &mut self.graph_now,
                     &self.groups,
                     &self.alive_now,
                     range,
-                    |c| {
-                        let e = self.col_ep[col_start + c] as usize;
-                        self.envs[e].position(self.col_slot[col_start + c] as usize)
-                    },
+                    |c| self.envs[col_ep[c] as usize].position(col_slot[c] as usize),
                 );
             }
             let mark = g.mark();
@@ -478,15 +476,13 @@ impl Shard {
             // 5. The graph the recurrent modules hear next step: this step's activity, the
             // positions after the update (notes 3.2, 4.1 step 5).
             if delayed {
+                let (col_ep, col_slot) = (&self.col_ep[col_start..], &self.col_slot[col_start..]);
                 build_graph(
                     &mut self.graph_prev,
                     &self.groups,
                     &self.alive_now,
                     range,
-                    |c| {
-                        let e = self.col_ep[col_start + c] as usize;
-                        self.envs[e].position(self.col_slot[col_start + c] as usize)
-                    },
+                    |c| self.envs[col_ep[c] as usize].position(col_slot[c] as usize),
                 );
             }
             if self.done.iter().all(|&d| d) {
