@@ -316,21 +316,33 @@ fn reused_tape_gives_identical_results_and_grads_accumulate() {
 
 /// Deferred parameter gradients equal the immediate ones: a recurrent chain with an embedding
 /// bag and linear layers, backpropagated in overlapping truncated windows (as truncated BPTT
-/// does), with and without deferral.
+/// does), with and without deferral. The step is the LSTM's `E x + W h + C m` chain of
+/// `linear_acc` nodes (where a node's deferred sum rides on its base's), plus an embedding read
+/// twice (where it must not), and one window starts inside a step, below a ridden node but
+/// above its base.
 #[test]
 fn deferred_param_grads_equal_immediate_ones() {
     let p = rand_params(
-        &[("table", 3, 6), ("w", 3, 3), ("b", 3, 1), ("head", 2, 3)],
+        &[
+            ("table", 3, 6),
+            ("w", 3, 3),
+            ("b", 3, 1),
+            ("head", 2, 3),
+            ("c", 3, 3),
+            ("table2", 3, 6),
+        ],
         9,
     );
     let run = |defer: bool| {
         let mut tape = Tape::new();
         let mut g = tape.graph(&p);
-        let (table, w, b, head) = (
+        let (table, w, b, head, c, table2) = (
             g.param(ParamId(0)),
             g.param(ParamId(1)),
             g.param(ParamId(2)),
             g.param(ParamId(3)),
+            g.param(ParamId(4)),
+            g.param(ParamId(5)),
         );
         let mut h = g.constant(3, 2, 0.1);
         let mut marks = Vec::new();
@@ -341,14 +353,28 @@ fn deferred_param_grads_equal_immediate_ones() {
             let idx = [t % 6, (t + 2) % 6, (t * 5 + 1) % 6];
             let ex = g.embed_bag(table, None, &offsets, &idx);
             let pre = g.linear_acc(h, w, Some(b), ex);
+            let heard = g.scale(h, 0.5);
+            let pre = g.linear_acc(heard, c, None, pre);
+            // An embedding read twice, first by a node the backward pass reaches after the
+            // linear_acc on it: that linear_acc may not ride.
+            let ex2 = g.embed_bag(table2, None, &offsets, &idx);
+            let early = g.scale(ex2, 0.3);
+            let pre2 = g.linear_acc(h, c, None, ex2);
+            let side = g.mul(early, pre2);
             h = g.tanh(pre);
-            let y = g.linear(h, head, None);
+            let h2 = g.add(h, side);
+            let y = g.linear(h2, head, None);
             losses.push(reduce(&mut g, y));
         }
         g.set_defer_param_grads(defer);
-        // Chunks of 2 steps from the end, each reaching 3 steps back.
+        // Chunks of 2 steps from the end, each reaching 3 steps back; the last window starts
+        // just above step 1's first embedding bag.
         for end in [6usize, 4, 2] {
-            let lowest = marks[end.saturating_sub(3)];
+            let lowest = if end == 4 {
+                marks[1] + 1
+            } else {
+                marks[end.saturating_sub(3)]
+            };
             g.backward_from(&losses[end - 2..end], lowest);
         }
         g.flush_param_grads();

@@ -116,6 +116,51 @@ enum Op {
     Reshape(Var),
 }
 
+impl Op {
+    /// Call `f` on every node this op reads (parameters included), once per operand slot.
+    fn for_each_input(&self, vars: &[Var], mut f: impl FnMut(Var)) {
+        match *self {
+            Op::Param(_) | Op::Input => {}
+            Op::Linear { x, w, b, base } => {
+                f(x);
+                f(w);
+                b.into_iter().chain(base).for_each(f);
+            }
+            Op::EmbedBag { table, bias, .. } => {
+                f(table);
+                bias.into_iter().for_each(f);
+            }
+            Op::AddBias { x, b } => {
+                f(x);
+                f(b);
+            }
+            Op::Add(a, b) | Op::Mul(a, b) => {
+                f(a);
+                f(b);
+            }
+            Op::LstmCell { gates: a, c_prev: b } | Op::LstmHidden { gates: a, c: b } => {
+                f(a);
+                f(b);
+            }
+            Op::Concat { parts } => vars[parts.range()].iter().copied().for_each(f),
+            Op::Scale(x, _)
+            | Op::Tanh(x)
+            | Op::Relu(x)
+            | Op::Sigmoid(x)
+            | Op::Slice { x, .. }
+            | Op::CommMean { h: x, .. }
+            | Op::LstmGates(x)
+            | Op::LogSoftmax(x)
+            | Op::Gather { x, .. }
+            | Op::GatherCols { x, .. }
+            | Op::WeightedSum { x, .. }
+            | Op::SqErr { x, .. }
+            | Op::Sum(x)
+            | Op::Reshape(x) => f(x),
+        }
+    }
+}
+
 #[derive(Clone, Copy, Debug)]
 struct Node {
     op: Op,
@@ -247,6 +292,9 @@ impl CommGraph {
 #[derive(Default)]
 pub struct Tape {
     nodes: Vec<Node>,
+    /// How many operand slots of later nodes read each node: a node read once, as the base of
+    /// a `linear_acc`, receives that node's output gradient unchanged (see `rides`).
+    uses: Vec<u32>,
     values: Vec<Mat>,
     grads: Vec<Mat>,
     grad_init: Vec<bool>,
@@ -264,6 +312,11 @@ pub struct Tape {
     defer: bool,
     deferred: Vec<Mat>,
     deferred_init: Vec<bool>,
+    /// Per node, since the last flush: some backward pass left this node's deferred sum to its
+    /// `linear_acc` base, whose own sum receives the very same gradient (the base's only reader
+    /// is this node and hands it the buffer whole). In the LSTM's `E x + W h + C c` chain this
+    /// keeps one sum of the 4d x N gradient instead of three identical copies.
+    rides: Vec<bool>,
     deferred_nodes: Vec<u32>,
 }
 
@@ -277,6 +330,7 @@ impl Tape {
     /// logically but their buffers are reused.
     pub fn graph<'a>(&'a mut self, params: &'a Params) -> Graph<'a> {
         self.nodes.clear();
+        self.uses.clear();
         self.u32s.clear();
         self.f32s.clear();
         self.vars.clear();
@@ -581,6 +635,9 @@ impl<'a> Graph<'a> {
             cols,
             needs_grad,
         });
+        t.uses.push(0);
+        let uses = &mut t.uses;
+        op.for_each_input(&t.vars, |x| uses[x.index()] += 1);
         if t.values.len() <= i {
             t.values.push(Mat::zeros(0, 0));
             t.grads.push(Mat::zeros(0, 0));
@@ -1147,6 +1204,7 @@ impl<'a> Graph<'a> {
         t.defer = on;
         for &i in &t.deferred_nodes {
             t.deferred_init[i as usize] = false;
+            t.rides[i as usize] = false;
         }
         t.deferred_nodes.clear();
     }
@@ -1159,29 +1217,43 @@ impl<'a> Graph<'a> {
         for &i in &nodes {
             let i = i as usize;
             let node = t.nodes[i];
-            let acc = &t.deferred[i];
             let Some(p) = defer_target(&t.nodes, node) else {
                 continue;
             };
-            match node.op {
-                Op::Linear { x, .. } => {
-                    let xv = val(&t.nodes, &t.values, self.params, x);
-                    gemm(&mut t.param_grads[p], 1.0, acc, false, xv, true, 1.0);
+            // This node's gradient sum is its own (passes where it kept one) plus, down the
+            // chain of bases it rode on, theirs.
+            let mut j = i;
+            loop {
+                if t.deferred_init[j] {
+                    let acc = &t.deferred[j];
+                    match node.op {
+                        Op::Linear { x, .. } => {
+                            let xv = val(&t.nodes, &t.values, self.params, x);
+                            gemm(&mut t.param_grads[p], 1.0, acc, false, xv, true, 1.0);
+                        }
+                        Op::EmbedBag { offsets, idx, .. } => {
+                            let d = node.rows;
+                            let (offs, ids) = (&t.u32s[offsets.range()], &t.u32s[idx.range()]);
+                            kernel::embed_scatter(
+                                d,
+                                offs,
+                                ids,
+                                acc.as_slice(),
+                                t.param_grads[p].as_mut_slice(),
+                            );
+                        }
+                        _ => {}
+                    }
                 }
-                Op::EmbedBag { offsets, idx, .. } => {
-                    let d = node.rows;
-                    let (offs, ids) = (&t.u32s[offsets.range()], &t.u32s[idx.range()]);
-                    kernel::embed_scatter(
-                        d,
-                        offs,
-                        ids,
-                        acc.as_slice(),
-                        t.param_grads[p].as_mut_slice(),
-                    );
+                match t.nodes[j].op {
+                    Op::Linear { base: Some(b), .. } if t.rides[j] => j = b.index(),
+                    _ => break,
                 }
-                _ => {}
             }
-            t.deferred_init[i] = false;
+        }
+        for &i in &nodes {
+            t.deferred_init[i as usize] = false;
+            t.rides[i as usize] = false;
         }
         t.deferred_nodes = nodes;
         t.deferred_nodes.clear();
@@ -1219,9 +1291,28 @@ impl<'a> Graph<'a> {
                 if t.deferred.len() <= i {
                     t.deferred.resize_with(i + 1, || Mat::zeros(0, 0));
                     t.deferred_init.resize(i + 1, false);
+                    t.rides.resize(i + 1, false);
                 }
+                // A base read by this node alone, visited by this pass and not yet written,
+                // is handed `g` whole (`pass_through`), so its deferred sum gains exactly what
+                // ours would: ride on it.
+                let rides = match node.op {
+                    Op::Linear { base: Some(b), .. } => {
+                        let bi = b.index();
+                        bi >= lowest
+                            && t.uses[bi] == 1
+                            && !t.grad_init[bi]
+                            && defer_target(&t.nodes, t.nodes[bi]).is_some()
+                    }
+                    _ => false,
+                };
                 let acc = &mut t.deferred[i];
-                if t.deferred_init[i] {
+                if rides {
+                    if !t.rides[i] && !t.deferred_init[i] {
+                        t.deferred_nodes.push(i as u32);
+                    }
+                    t.rides[i] = true;
+                } else if t.deferred_init[i] {
                     kernel::zip3(
                         acc.as_mut_slice(),
                         g.as_slice(),
@@ -1231,8 +1322,10 @@ impl<'a> Graph<'a> {
                 } else {
                     reshape(acc, node.rows, node.cols, false);
                     acc.as_mut_slice().copy_from_slice(g.as_slice());
+                    if !t.rides[i] {
+                        t.deferred_nodes.push(i as u32);
+                    }
                     t.deferred_init[i] = true;
-                    t.deferred_nodes.push(i as u32);
                 }
             }
             let mut sink = Sink {
