@@ -322,6 +322,7 @@ impl Controller {
     /// neighbours), or for LSTM C mean(h) + b_C formed after the mean (the bias is always
     /// there), notes 3.2. Fully-connected: T applied to the episode's concatenated state.
     /// `pre` plus what this hop hears from the others' `h` (nothing for the independent model).
+    /// `pre` may be consumed (its buffer reused): the caller reads only the result.
     fn hear(
         &self,
         g: &mut Graph,
@@ -338,7 +339,8 @@ impl Controller {
                 // accumulated into the pre-activation.
                 messages.push(h);
                 let heard = g.comm(h, b.graph);
-                return g.linear_acc(heard, c, Some(cb), pre);
+                // `pre` is read by this hop alone (the caller's contract).
+                return g.linear_acc_into(heard, c, Some(cb), pre);
             }
             let msg = g.linear(h, c, Some(cb));
             messages.push(msg);
@@ -476,7 +478,8 @@ impl Controller {
                 let m = self.module(0);
                 let (w, wb) = m.w.expect("recurrent cell has W");
                 let (w, wb) = (g.param(w), g.param(wb));
-                let mut pre = g.linear_acc(h_prev, w, Some(wb), ex);
+                // ex is read here only, so the product goes into its buffer.
+                let mut pre = g.linear_acc_into(h_prev, w, Some(wb), ex);
                 pre = self.hear(g, m, h_prev, b, &mut messages, pre);
                 if let Some(pw) = prev_words {
                     let heard = self.talk_term(g, b.graph, pw, scratch);

@@ -354,7 +354,7 @@ fn deferred_param_grads_equal_immediate_ones() {
             let ex = g.embed_bag(table, None, &offsets, &idx);
             let pre = g.linear_acc(h, w, Some(b), ex);
             let heard = g.scale(h, 0.5);
-            let pre = g.linear_acc(heard, c, None, pre);
+            let pre = g.linear_acc_into(heard, c, None, pre);
             // An embedding read twice, first by a node the backward pass reaches after the
             // linear_acc on it: that linear_acc may not ride.
             let ex2 = g.embed_bag(table2, None, &offsets, &idx);
@@ -389,4 +389,68 @@ fn deferred_param_grads_equal_immediate_ones() {
             "param {i}: {x} vs {y}"
         );
     }
+}
+
+/// `linear_acc_into` (the product written into the base's buffer) gives the same values and
+/// gradients as `linear_acc`, bit for bit, on an embedding-bag base and a chained linear base;
+/// a base that is not a linear layer or an embedding bag is copied, not taken.
+#[test]
+fn linear_acc_into_matches_linear_acc() {
+    let p = rand_params(
+        &[
+            ("table", 3, 6),
+            ("x", 4, 3),
+            ("w", 3, 4),
+            ("b", 3, 1),
+            ("c", 3, 3),
+        ],
+        4,
+    );
+    let run = |into: bool| {
+        let mut tape = Tape::new();
+        let mut g = tape.graph(&p);
+        let (table, x, w, b, c) = (
+            g.param(ParamId(0)),
+            g.param(ParamId(1)),
+            g.param(ParamId(2)),
+            g.param(ParamId(3)),
+            g.param(ParamId(4)),
+        );
+        let ex = g.embed_bag(table, None, &[0, 2, 3, 5], &[0, 4, 1, 2, 5]);
+        let acc = |g: &mut Graph, x, w, b, base| {
+            if into {
+                g.linear_acc_into(x, w, b, base)
+            } else {
+                g.linear_acc(x, w, b, base)
+            }
+        };
+        let pre = acc(&mut g, x, w, Some(b), ex);
+        let t = g.tanh(pre);
+        let pre2 = acc(&mut g, t, c, None, pre);
+        // A tanh base is copied: its backward reads its own value.
+        let out = acc(&mut g, t, c, None, t);
+        let both = g.mul(out, pre2);
+        let values = (g.value(pre2).clone(), g.value(both).clone());
+        let loss = reduce(&mut g, both);
+        g.backward(loss);
+        (values, tape.param_grads().to_vec())
+    };
+    assert_eq!(run(true), run(false));
+}
+
+/// Reading a base after `linear_acc_into` took its buffer is caught when the reader is recorded.
+#[test]
+#[should_panic(expected = "read after linear_acc_into")]
+fn reading_a_consumed_base_panics() {
+    let p = rand_params(&[("table", 3, 6), ("x", 4, 2), ("w", 3, 4)], 5);
+    let mut tape = Tape::new();
+    let mut g = tape.graph(&p);
+    let (table, x, w) = (
+        g.param(ParamId(0)),
+        g.param(ParamId(1)),
+        g.param(ParamId(2)),
+    );
+    let ex = g.embed_bag(table, None, &[0, 1, 3], &[0, 4, 1]);
+    let _pre = g.linear_acc_into(x, w, None, ex);
+    g.tanh(ex);
 }

@@ -138,7 +138,11 @@ impl Op {
                 f(a);
                 f(b);
             }
-            Op::LstmCell { gates: a, c_prev: b } | Op::LstmHidden { gates: a, c: b } => {
+            Op::LstmCell {
+                gates: a,
+                c_prev: b,
+            }
+            | Op::LstmHidden { gates: a, c: b } => {
                 f(a);
                 f(b);
             }
@@ -295,6 +299,9 @@ pub struct Tape {
     /// How many operand slots of later nodes read each node: a node read once, as the base of
     /// a `linear_acc`, receives that node's output gradient unchanged (see `rides`).
     uses: Vec<u32>,
+    /// The node's value buffer was taken over by a later node ([`Graph::linear_acc_into`]):
+    /// reading it again is a bug, caught when the reader is recorded.
+    consumed: Vec<bool>,
     values: Vec<Mat>,
     grads: Vec<Mat>,
     grad_init: Vec<bool>,
@@ -331,6 +338,7 @@ impl Tape {
     pub fn graph<'a>(&'a mut self, params: &'a Params) -> Graph<'a> {
         self.nodes.clear();
         self.uses.clear();
+        self.consumed.clear();
         self.u32s.clear();
         self.f32s.clear();
         self.vars.clear();
@@ -362,6 +370,7 @@ impl Tape {
 
     /// Value of a non-parameter node of the last pass.
     pub fn value(&self, v: Var) -> &Mat {
+        assert!(!self.consumed[v.index()], "value of a consumed node");
         &self.values[v.index()]
     }
 
@@ -607,6 +616,7 @@ impl<'a> Graph<'a> {
 
     /// The value of any node, parameters included.
     pub fn value(&self, v: Var) -> &Mat {
+        assert!(!self.tape.consumed[v.index()], "value of a consumed node");
         val(&self.tape.nodes, &self.tape.values, self.params, v)
     }
 
@@ -636,8 +646,16 @@ impl<'a> Graph<'a> {
             needs_grad,
         });
         t.uses.push(0);
-        let uses = &mut t.uses;
-        op.for_each_input(&t.vars, |x| uses[x.index()] += 1);
+        t.consumed.push(false);
+        let (uses, consumed) = (&mut t.uses, &t.consumed);
+        op.for_each_input(&t.vars, |x| {
+            assert!(
+                !consumed[x.index()],
+                "node {} read after linear_acc_into took its buffer",
+                x.index()
+            );
+            uses[x.index()] += 1;
+        });
         if t.values.len() <= i {
             t.values.push(Mat::zeros(0, 0));
             t.grads.push(Mat::zeros(0, 0));
@@ -718,16 +736,33 @@ impl<'a> Graph<'a> {
 
     /// `W x + b`: W is out x in, x is in x N, b is out x 1.
     pub fn linear(&mut self, x: Var, w: Var, b: Option<Var>) -> Var {
-        self.linear_with(x, w, b, None)
+        self.linear_with(x, w, b, None, false)
     }
 
     /// `base + W x + b`, the same as `add(base, linear(x, w, b))` in one node: the product is
     /// accumulated onto a copy of `base` (the CommNet hop's `E x + W h + b`, Eq. 1-2).
     pub fn linear_acc(&mut self, x: Var, w: Var, b: Option<Var>, base: Var) -> Var {
-        self.linear_with(x, w, b, Some(base))
+        self.linear_with(x, w, b, Some(base), false)
     }
 
-    fn linear_with(&mut self, x: Var, w: Var, b: Option<Var>, base: Option<Var>) -> Var {
+    /// [`Self::linear_acc`] for a `base` that nothing else reads, now or later: the product is
+    /// accumulated in base's own buffer instead of a copy of it (the recurrent step's
+    /// `E x + W h + C m` chain, where the copies were 3 % of an LSTM update). The backward
+    /// pass is the same, since neither a linear layer nor an embedding bag reads its own
+    /// value (any other base is copied as by `linear_acc`). Recording a later reader of
+    /// `base` panics.
+    pub fn linear_acc_into(&mut self, x: Var, w: Var, b: Option<Var>, base: Var) -> Var {
+        self.linear_with(x, w, b, Some(base), true)
+    }
+
+    fn linear_with(
+        &mut self,
+        x: Var,
+        w: Var,
+        b: Option<Var>,
+        base: Option<Var>,
+        consume: bool,
+    ) -> Var {
         let (out_dim, in_dim) = self.shape(w);
         let (xr, n) = self.shape(x);
         assert_eq!(
@@ -742,11 +777,24 @@ impl<'a> Graph<'a> {
             || b.is_some_and(|b| self.needs(b))
             || base.is_some_and(|c| self.needs(c));
         let (v, mut out) = self.push(Op::Linear { x, w, b, base }, out_dim, n, ng);
-        let (nodes, values, params) = self.vals();
         if let Some(base) = base {
-            out.as_mut_slice()
-                .copy_from_slice(val(nodes, values, params, base).as_slice());
+            let t = &mut *self.tape;
+            // Only ops whose backward does not read their own value may give it away.
+            let giveable = matches!(
+                t.nodes[base.index()].op,
+                Op::Linear { .. } | Op::EmbedBag { .. }
+            );
+            if consume && giveable {
+                // The base's buffer becomes ours; it keeps our recycled one (same shape).
+                std::mem::swap(&mut out, &mut t.values[base.index()]);
+                t.consumed[base.index()] = true;
+            } else {
+                let (nodes, values, params) = (&t.nodes, &t.values, self.params);
+                out.as_mut_slice()
+                    .copy_from_slice(val(nodes, values, params, base).as_slice());
+            }
         }
+        let (nodes, values, params) = self.vals();
         gemm(
             &mut out,
             1.0,
