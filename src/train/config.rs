@@ -108,7 +108,8 @@ impl Curriculum {
 pub enum Bptt {
     Full,
     /// The code's truncated BPTT (notes 4.3): losses in chunks of `chunk` steps from the end, each
-    /// backpropagated `window` steps beyond the chunk's end.
+    /// backpropagated from the chunk's last step down to `window` steps before it (`--unroll`;
+    /// `window + 1` steps per pass, 40 down to 30 for the last chunk).
     Truncated {
         window: usize,
         chunk: usize,

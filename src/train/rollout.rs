@@ -615,8 +615,7 @@ impl Shard {
                         let (a, b) = self.loss_ranges[t];
                         self.seeds.extend_from_slice(&self.loss_nodes[a..b]);
                     }
-                    let lowest_step = end.saturating_sub(window);
-                    let lowest = self.recs[lowest_step].mark;
+                    let lowest = self.recs[window_floor(end, window)].mark;
                     g.backward_from(&self.seeds, lowest);
                     end = start;
                 }
@@ -632,6 +631,15 @@ impl Shard {
 /// Cross-entropy against the task's targets (levers: ranks), averaged over every agent of the
 /// update (ClassNLL, notes 4.7).
 #[allow(clippy::too_many_arguments)]
+/// The first step (0-based) a truncated-BPTT pass visits for the chunk of losses ending before
+/// step `end` (0-based, exclusive): the code's loop runs from the chunk's last step `end - 1`
+/// down to `window` steps before it (`t_end = t_game - unroll` in `train.lua`, notes 4.3: "40
+/// down to 30"), `window + 1` steps in all, so the chunk's losses get `window - chunk + 1` to
+/// `window` steps of history.
+fn window_floor(end: usize, window: usize) -> usize {
+    end.saturating_sub(window + 1)
+}
+
 fn supervised_loss(
     g: &mut crate::nn::Graph<'_>,
     envs: &[Box<dyn Env>],
@@ -748,4 +756,32 @@ pub fn sample_log_probs(rng: &mut SmallRng, lp: &[f32]) -> usize {
         }
     }
     lp.len() - 1
+}
+
+#[cfg(test)]
+mod tests {
+    use super::window_floor;
+
+    /// Notes 4.3 with `--unroll 10 --unroll_freq 4` over 40 steps: the chunk of steps 37-40
+    /// (1-based) is backpropagated from 40 down to 30, so its losses see 7 to 10 earlier
+    /// steps; the first chunk stops at step 1.
+    #[test]
+    fn truncated_windows_reach_back_as_far_as_the_code() {
+        // 0-based: the chunk 36..40 starts its pass at step 39 and stops at step 29.
+        assert_eq!(window_floor(40, 10), 29);
+        let (window, chunk) = (10, 4);
+        let mut end = 40usize;
+        let mut history = Vec::new();
+        while end > 0 {
+            let start = end.saturating_sub(chunk);
+            let floor = window_floor(end, window);
+            history.extend((start..end).map(|t| t - floor));
+            end = start;
+        }
+        assert_eq!(window_floor(4, 10), 0);
+        // Full chunks away from the start get 7..=10 steps of history, as the notes say.
+        let full: Vec<usize> = history[..28].to_vec();
+        assert_eq!(*full.iter().min().unwrap(), 7);
+        assert_eq!(*full.iter().max().unwrap(), 10);
+    }
 }
