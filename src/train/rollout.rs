@@ -628,9 +628,6 @@ impl Shard {
     }
 }
 
-/// Cross-entropy against the task's targets (levers: ranks), averaged over every agent of the
-/// update (ClassNLL, notes 4.7).
-#[allow(clippy::too_many_arguments)]
 /// The first step (0-based) a truncated-BPTT pass visits for the chunk of losses ending before
 /// step `end` (0-based, exclusive): the code's loop runs from the chunk's last step `end - 1`
 /// down to `window` steps before it (`t_end = t_game - unroll` in `train.lua`, notes 4.3: "40
@@ -640,6 +637,9 @@ fn window_floor(end: usize, window: usize) -> usize {
     end.saturating_sub(window + 1)
 }
 
+/// Cross-entropy against the task's targets (levers: ranks), averaged over every agent of the
+/// update (ClassNLL, notes 4.7).
+#[allow(clippy::too_many_arguments)]
 fn supervised_loss(
     g: &mut crate::nn::Graph<'_>,
     envs: &[Box<dyn Env>],
