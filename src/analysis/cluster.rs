@@ -110,7 +110,10 @@ fn distinct_points(points: &Points, cap: usize) -> usize {
     seen.len()
 }
 
-fn fit_k(points: &Points, k: usize, seed: u64) -> Result<(Vec<usize>, Vec<Vec<f32>>, f64), String> {
+/// One k-means fit: a label per point, the centroids, and the inertia (mean squared distance).
+type KFit = (Vec<usize>, Vec<Vec<f32>>, f64);
+
+fn fit_k(points: &Points, k: usize, seed: u64) -> Result<KFit, String> {
     if k <= 1 {
         let c: Vec<f32> = (0..points.d)
             .map(|j| {
@@ -174,8 +177,8 @@ fn fit_k(points: &Points, k: usize, seed: u64) -> Result<(Vec<usize>, Vec<Vec<f3
 
 fn mean_sq_dist(points: &Points, cl: &Clustering, labels: &[usize]) -> f64 {
     let mut s = 0.0;
-    for i in 0..points.n {
-        let c = &cl.centroids[labels[i]];
+    for (i, &label) in labels.iter().enumerate().take(points.n) {
+        let c = &cl.centroids[label];
         s += points
             .row(i)
             .iter()
@@ -212,7 +215,7 @@ pub fn cluster(points: &Points, choice: ClusterChoice, seed: u64) -> Result<Clus
     };
     let distinct = distinct_points(points, hi);
     let (lo, hi) = (lo.min(distinct), hi.min(distinct));
-    let mut best: Option<(f64, usize, Vec<usize>, Vec<Vec<f32>>, f64)> = None;
+    let mut best: Option<(f64, usize, KFit)> = None;
     let mut scores = Vec::new();
     for k in lo..=hi {
         let (labels, centroids, inertia) = fit_k(points, k, seed)?;
@@ -220,7 +223,7 @@ pub fn cluster(points: &Points, choice: ClusterChoice, seed: u64) -> Result<Clus
             if k > 1 {
                 scores.push((k, silhouette(points, &labels, SILHOUETTE_CAP)?));
             }
-            best = Some((0.0, k, labels, centroids, inertia));
+            best = Some((0.0, k, (labels, centroids, inertia)));
             break;
         }
         let s = if k > 1 {
@@ -230,10 +233,10 @@ pub fn cluster(points: &Points, choice: ClusterChoice, seed: u64) -> Result<Clus
         };
         scores.push((k, s));
         if best.as_ref().is_none_or(|b| s > b.0) {
-            best = Some((s, k, labels, centroids, inertia));
+            best = Some((s, k, (labels, centroids, inertia)));
         }
     }
-    let (_, k, labels, centroids, inertia) = best.ok_or("no cluster count to try")?;
+    let (_, k, (labels, centroids, inertia)) = best.ok_or("no cluster count to try")?;
     Ok(Clustering {
         k,
         silhouette: scores,

@@ -233,7 +233,8 @@ pub fn pca(points: &Points, k: usize) -> Projection {
     let total: f64 = values.iter().sum();
     proj.total_variance = total;
     let scale = values.first().copied().unwrap_or(0.0);
-    if !(total > 1e-12) {
+    // NaN counts as no variance too.
+    if total.is_nan() || total <= 1e-12 {
         proj.note = Some("no variance: every vector is the same".into());
         return proj;
     }

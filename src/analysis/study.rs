@@ -178,6 +178,9 @@ struct Gathered {
     other_brake_cells: Vec<Vec<(i16, i16)>>,
 }
 
+/// Maps (hop, hidden state) to the outgoing communication vector, if the model has one.
+type CommVectorFn<'a> = dyn Fn(usize, &[f32]) -> Option<Vec<f32>> + 'a;
+
 fn norm(v: &[f32]) -> f32 {
     v.iter().map(|x| x * x).sum::<f32>().sqrt()
 }
@@ -185,7 +188,7 @@ fn norm(v: &[f32]) -> f32 {
 fn gather(
     records: &[EpisodeRecord],
     hop: usize,
-    comm_vector: &dyn Fn(usize, &[f32]) -> Option<Vec<f32>>,
+    comm_vector: &CommVectorFn<'_>,
 ) -> Result<Gathered, String> {
     let mut g = Gathered {
         comm: Points::new(0),
@@ -295,7 +298,7 @@ pub fn build_study(
     records: &[EpisodeRecord],
     (rows, cols): (usize, usize),
     hop: usize,
-    comm_vector: &dyn Fn(usize, &[f32]) -> Option<Vec<f32>>,
+    comm_vector: &CommVectorFn<'_>,
     fit: Fit<'_>,
 ) -> Result<Study, String> {
     let mut g = gather(records, hop, comm_vector)?;
@@ -451,9 +454,9 @@ pub fn build_study(
             sums[i] += s.comm_norm as f64;
         }
     }
-    for i in 0..rows * cols {
-        if heat.visits[i] > 0 {
-            heat.mean_norm[i] = Some(round4((sums[i] / heat.visits[i] as f64) as f32));
+    for ((mean, &visits), sum) in heat.mean_norm.iter_mut().zip(&heat.visits).zip(&sums) {
+        if visits > 0 {
+            *mean = Some(round4((sum / visits as f64) as f32));
         }
     }
     let total_l: u32 = g.samples.iter().map(|s| s.listeners as u32).sum();

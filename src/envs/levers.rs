@@ -204,9 +204,9 @@ impl Env for Levers {
                     color_index: j as u8,
                 },
             );
-            for l in 0..m {
+            for (l, &n_pulls) in count.iter().enumerate() {
                 let pulled = self.pulled[j] == l;
-                let style = match (pulled, count[l] > 1) {
+                let style = match (pulled, n_pulls > 1) {
                     (true, true) => CellStyle::Collision,
                     (true, false) => CellStyle::Car {
                         color_index: j as u8,

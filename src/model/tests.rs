@@ -75,7 +75,7 @@ fn forward(c: &Controller, o: &Obs, graph: &CommGraph) -> Mat {
 
 fn all_alive_graph(n: usize) -> CommGraph {
     let mut gr = CommGraph::default();
-    gr.broadcast(&[0..n], &vec![true; n]);
+    gr.broadcast(std::slice::from_ref(&(0..n)), &vec![true; n]);
     gr
 }
 
@@ -149,7 +149,7 @@ fn an_absent_agent_sends_and_receives_nothing_and_gets_zero_gradient() {
         let c = build(ModelKind::CommNet, module, 3, 4);
         let alive = [true, false, true];
         let mut gr = CommGraph::default();
-        gr.broadcast(&[0..3], &alive);
+        gr.broadcast(std::slice::from_ref(&(0..3)), &alive);
         // The absent slot "sees" a unique word 5 (it should see nothing; make it matter if leaked).
         let a = forward(&c, &obs(&[&[0], &[5], &[2]]), &gr);
         let b = forward(&c, &obs(&[&[0], &[3], &[2]]), &gr);

@@ -45,7 +45,7 @@ fn check(name: &str, mut params: Params, build: impl Fn(&mut Graph) -> Var) {
     };
     let eps = 1e-2f32;
     let mut worst = 0.0f64;
-    for p in 0..params.len() {
+    for (p, grad) in analytic.iter().enumerate() {
         for k in 0..params.values()[p].len() {
             let orig = params.values()[p].as_slice()[k];
             params.values_mut()[p].as_mut_slice()[k] = orig + eps;
@@ -54,7 +54,7 @@ fn check(name: &str, mut params: Params, build: impl Fn(&mut Graph) -> Var) {
             let lm = loss_at(&params, &mut tape);
             params.values_mut()[p].as_mut_slice()[k] = orig;
             let numeric = (lp - lm) / (2.0 * eps as f64);
-            let a = analytic[p].as_slice()[k] as f64;
+            let a = grad.as_slice()[k] as f64;
             let err = (a - numeric).abs() / (1.0 + a.abs().max(numeric.abs()));
             worst = worst.max(err);
             assert!(

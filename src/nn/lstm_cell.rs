@@ -95,6 +95,7 @@ fn hidden_backward_body<const FIRST: bool>(
 wide_fn! {
     /// The whole pre-activation gradient from dc (the cell's total) and dh (zeros when h got
     /// none): d pre = [dc c_prev f(1-f), dc g i(1-i), dh tanh(c) o(1-o), dc i (1-g^2)].
+    #[allow(clippy::too_many_arguments)]
     pub fn pre_backward(
         d: usize,
         gates: &[f32],

@@ -154,12 +154,16 @@ impl App {
             .as_ref()
             .and_then(|s| s.episode.as_ref())
             .map_or(0, |e| e.frames.len());
-        if frames > 0 && self.tick % (4 / self.anim_speed.min(4)).max(1) as u64 == 0 {
+        if frames > 0
+            && self
+                .tick
+                .is_multiple_of((4 / self.anim_speed.min(4)).max(1) as u64)
+        {
             self.anim_frame = (self.anim_frame + self.anim_speed.saturating_sub(3).max(1)) % frames;
         }
         if let Some(p) = &mut self.player
             && p.playing
-            && self.tick % 3 == 0
+            && self.tick.is_multiple_of(3)
         {
             if p.frame + 1 >= p.n_frames() {
                 p.playing = false;
@@ -235,11 +239,8 @@ impl App {
             return;
         }
         match k.code {
-            KeyCode::Char('q') => return self.quit(),
-            KeyCode::Char('?') => {
-                self.help = true;
-                return;
-            }
+            KeyCode::Char('q') => self.quit(),
+            KeyCode::Char('?') => self.help = true,
             KeyCode::Char('1') => self.tab = Tab::Train,
             KeyCode::Char('2') => self.tab = Tab::Episode,
             KeyCode::Char('3') => {

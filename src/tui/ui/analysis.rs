@@ -368,7 +368,7 @@ fn levers(v: &AnalysisView, l: &crate::analysis::levers::LeverStudy, f: &mut Fra
             .join(" ")
     };
     let mut lines = vec![
-        Line::styled(format!("{}", v.run), theme::TITLE),
+        Line::styled(v.run.to_string(), theme::TITLE),
         Line::raw(format!(
             "{} games, {:.1}% all levers distinct",
             l.games,
