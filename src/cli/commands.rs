@@ -4,7 +4,7 @@ use super::{AnalyzeArgs, EvalArgs, PlayArgs, TrainArgs, TuiArgs, threads};
 use anyhow::{Context, Result, bail};
 use commnet::runs::list_runs;
 use commnet::session::{Session, TrainOutcome};
-use commnet::train::presets;
+use commnet::train::{TaskConfig, presets};
 use std::path::Path;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -133,14 +133,17 @@ pub fn eval(dir: &Path, a: &EvalArgs) -> Result<()> {
         },
         start.elapsed().as_secs_f64()
     );
-    println!(
-        "  score        {:.4}   (levers: (distinct-1)/(m-1), the code's Table 1 metric)",
-        r.score
-    );
-    println!(
-        "  paper score  {:.4}   (levers: distinct/m, the paper text's metric)",
-        r.paper_score
-    );
+    // The two lever metrics differ (notes 6, point 20); for traffic both are the success rate.
+    if matches!(s.trainer.cfg.task, TaskConfig::Levers(_)) {
+        println!(
+            "  score        {:.4}   ((distinct-1)/(m-1), the code's Table 1 metric)",
+            r.score
+        );
+        println!(
+            "  paper score  {:.4}   (distinct/m, the paper text's metric)",
+            r.paper_score
+        );
+    }
     println!("  success      {:.4}", r.success);
     println!(
         "  failure      {:.4}   95% CI [{:.4}, {:.4}]",
