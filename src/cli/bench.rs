@@ -12,6 +12,7 @@ use super::bench_reference::Reference;
 use anyhow::Result;
 use commnet::model::{Carry, Controller, ModelConfig, Scratch, StepBatch, TaskShape};
 use commnet::nn::{CommGraph, Mat, Tape, gemm};
+use commnet::train::config::Bptt;
 use commnet::train::{Trainer, presets};
 use rand::SeedableRng;
 use rand::rngs::SmallRng;
@@ -255,12 +256,17 @@ fn run_only(a: &BenchArgs) -> Result<bool> {
         return Ok(true);
     }
     if let Some(n) = a.train_only {
-        let mut tr = Trainer::new(presets::load(&a.preset)?, a.threads)?;
+        let mut cfg = presets::load(&a.preset)?;
+        if a.full_bptt {
+            cfg.train.bptt = Bptt::Full;
+        }
+        let mut tr = Trainer::new(cfg, a.threads)?;
         tr.set_hardness(a.hardness);
         let m = measure(&mut tr, n)?;
         println!(
-            "train-only: {} h = {:.1}, {} thread(s): {:.0} episodes/s, {:.0} agent-steps/s, {:.1} ms/update, columns {:.0} % of slots",
+            "train-only: {}{} h = {:.1}, {} thread(s): {:.0} episodes/s, {:.0} agent-steps/s, {:.1} ms/update, columns {:.0} % of slots",
             a.preset,
+            if a.full_bptt { " (full BPTT)" } else { "" },
             a.hardness,
             a.threads,
             m.episodes_per_s,
@@ -384,7 +390,7 @@ pub fn run(a: &BenchArgs) -> Result<()> {
     );
     let n = B * J;
     // (label, rows of C, inner, columns of C, A transposed, B transposed)
-    let shapes: [(&str, usize, usize, usize, bool, bool); 6] = [
+    let shapes: [(&str, usize, usize, usize, bool, bool); 7] = [
         ("W(50x50) H(50xN), a hop", D, D, n, false, false),
         (
             "E(50x100) X(100xN), dense encoder",
@@ -397,6 +403,14 @@ pub fn run(a: &BenchArgs) -> Result<()> {
         ("W(200x50) H(50xN), LSTM gates", 4 * D, D, n, false, false),
         ("W(2x50) H(50xN), action head", 2, D, n, false, false),
         ("dY(50xN) H^T, weight gradient", D, n, D, false, true),
+        (
+            "dZ(200xN) H^T, LSTM weight gradient",
+            4 * D,
+            n,
+            D,
+            false,
+            true,
+        ),
         ("W^T(50x50) dY(50xN), input gradient", D, D, n, true, false),
     ];
     for (label, m, k, nn, ta, tb) in shapes {
@@ -445,21 +459,44 @@ pub fn run(a: &BenchArgs) -> Result<()> {
         "== training throughput, traffic junction, B = 288 (alive agents only in agent-steps; columns: those the network evaluated, per slot)"
     );
     let updates = if a.quick { 2 } else { 10 };
-    for name in [
-        "traffic-medium-commnet-mlp",
-        "traffic-medium-commnet-lstm",
-        "traffic-hard-commnet-rnn",
+    // The LSTM twice: with the code's truncated BPTT (the preset, notes 4.3: each step crossed
+    // by 2-3 backward passes) and with full BPTT (the paper's text, one pass per episode), so a
+    // reader can set either against re-implementations that use one or the other.
+    for (preset, label, full_bptt) in [
+        (
+            "traffic-medium-commnet-mlp",
+            "traffic-medium-commnet-mlp",
+            false,
+        ),
+        (
+            "traffic-medium-commnet-lstm",
+            "traffic-medium-commnet-lstm",
+            false,
+        ),
+        (
+            "traffic-medium-commnet-lstm",
+            "traffic-medium-commnet-lstm full BPTT",
+            true,
+        ),
+        (
+            "traffic-hard-commnet-rnn",
+            "traffic-hard-commnet-rnn",
+            false,
+        ),
     ] {
         for threads in [1usize, 2] {
             let mut per_h = Vec::new();
             for h in [0.0f64, 0.5, 1.0] {
-                let cfg = presets::load(name)?;
+                let mut cfg = presets::load(preset)?;
+                if full_bptt {
+                    cfg.train.bptt = Bptt::Full;
+                }
                 let mut tr = Trainer::new(cfg, threads)?;
                 tr.set_hardness(h);
                 let m = measure(&mut tr, updates)?;
                 per_h.push(m.episodes_per_s);
                 println!(
-                    "  {name:<28} {threads} thread{} curriculum h = {h:.1}: {:>7.0} episodes/s  {:>9.0} agent-steps/s  ({:.0} ms/update, columns {:.0} %)",
+                    "  {label:<37} {threads} thread{} curriculum h = {h:.1}: {:>7.0} episodes/s  {:>9.0} agent-steps/s  ({:.0} ms/update, columns {:.0} %)",
                     if threads == 1 { " " } else { "s" },
                     m.episodes_per_s,
                     m.agent_steps_per_s,
@@ -471,7 +508,7 @@ pub fn run(a: &BenchArgs) -> Result<()> {
             // h = 1; 100 updates of 288 episodes each.
             let secs: f64 = per_h.iter().map(|e| 100.0 * 100.0 * 288.0 / e).sum();
             println!(
-                "  {name:<28} {threads} thread{}: full protocol (300 x 100 x 288 = 8.64M episodes) about {:.0} min, {:.0} episodes/s over it",
+                "  {label:<37} {threads} thread{}: full protocol (300 x 100 x 288 = 8.64M episodes) about {:.0} min, {:.0} episodes/s over it",
                 if threads == 1 { " " } else { "s" },
                 secs / 60.0,
                 300.0 * 100.0 * 288.0 / secs

@@ -167,6 +167,9 @@ pub struct BenchArgs {
     pub hardness: f64,
     #[arg(long, hide = true, default_value_t = 1)]
     pub threads: usize,
+    /// With `--train-only`: full BPTT instead of the preset's truncation (the paper's text).
+    #[arg(long, hide = true)]
+    pub full_bptt: bool,
 }
 
 /// Threads to use: the flag, or every core.

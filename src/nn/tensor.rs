@@ -269,6 +269,39 @@ mod tests {
     }
 
     #[test]
+    fn gemm_long_inner_dimension_both_ways_round() {
+        // Long inner dimensions with more than 64 rows (the weight gradients of the LSTM's 200
+        // gate rows), which go to matrixmultiply, with and without the swap to C^T = B^T A^T.
+        for &(m, k, n) in &[(200, 600, 50), (65, 513, 64), (70, 1000, 3), (200, 600, 65)] {
+            for ta in [false, true] {
+                for tb in [false, true] {
+                    let f = |i: usize, j: usize| ((i * 7 + j * 3) % 11) as f32 * 0.05 - 0.25;
+                    let a = if ta {
+                        Mat::from_fn(k, m, f)
+                    } else {
+                        Mat::from_fn(m, k, f)
+                    };
+                    let g = |i: usize, j: usize| ((i + 2 * j) % 13) as f32 * 0.04 - 0.2;
+                    let b = if tb {
+                        Mat::from_fn(n, k, g)
+                    } else {
+                        Mat::from_fn(k, n, g)
+                    };
+                    let want = naive(&a, ta, &b, tb);
+                    let scale = want.abs().max().max(1.0);
+                    let mut c = Mat::from_element(m, n, f32::NAN);
+                    gemm(&mut c, 1.0, &a, ta, &b, tb, 0.0);
+                    let err = (&c - &want).abs().max() / scale;
+                    assert!(err < 1e-5, "beta=0 m{m} k{k} n{n} ta{ta} tb{tb}: {err}");
+                    gemm(&mut c, 2.0, &a, ta, &b, tb, 0.5);
+                    let err = (&c - &want * 2.5).abs().max() / scale;
+                    assert!(err < 1e-5, "beta=0.5 m{m} k{k} n{n} ta{ta} tb{tb}: {err}");
+                }
+            }
+        }
+    }
+
+    #[test]
     fn denormals_flush_to_zero() {
         flush_denormals();
         let tiny = std::hint::black_box(f32::MIN_POSITIVE);
