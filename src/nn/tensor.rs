@@ -272,7 +272,7 @@ mod tests {
     fn gemm_long_inner_dimension_both_ways_round() {
         // Long inner dimensions with more than 64 rows (the weight gradients of the LSTM's 200
         // gate rows), which go to matrixmultiply, with and without the swap to C^T = B^T A^T.
-        for &(m, k, n) in &[(200, 600, 50), (65, 513, 64), (70, 1000, 3), (200, 600, 65)] {
+        for &(m, k, n) in &[(200, 600, 50), (65, 513, 64), (70, 1000, 3), (65, 600, 200)] {
             for ta in [false, true] {
                 for tb in [false, true] {
                     let f = |i: usize, j: usize| ((i * 7 + j * 3) % 11) as f32 * 0.05 - 0.25;
