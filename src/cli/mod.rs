@@ -168,7 +168,7 @@ pub struct BenchArgs {
     #[arg(long, hide = true, default_value_t = 1)]
     pub threads: usize,
     /// With `--train-only`: full BPTT instead of the preset's truncation (the paper's text).
-    #[arg(long, hide = true)]
+    #[arg(long, hide = true, requires = "train_only")]
     pub full_bptt: bool,
 }
 
