@@ -256,11 +256,7 @@ fn run_only(a: &BenchArgs) -> Result<bool> {
         return Ok(true);
     }
     if let Some(n) = a.train_only {
-        let mut cfg = presets::load(&a.preset)?;
-        if a.full_bptt {
-            cfg.train.bptt = Bptt::Full;
-        }
-        let mut tr = Trainer::new(cfg, a.threads)?;
+        let mut tr = Trainer::new(load_preset(&a.preset, a.full_bptt)?, a.threads)?;
         tr.set_hardness(a.hardness);
         let m = measure(&mut tr, n)?;
         println!(
@@ -462,36 +458,17 @@ pub fn run(a: &BenchArgs) -> Result<()> {
     // The LSTM twice: with the code's truncated BPTT (the preset, notes 4.3: each step crossed
     // by 2-3 backward passes) and with full BPTT (the paper's text, one pass per episode), so a
     // reader can set either against re-implementations that use one or the other.
-    for (preset, label, full_bptt) in [
-        (
-            "traffic-medium-commnet-mlp",
-            "traffic-medium-commnet-mlp",
-            false,
-        ),
-        (
-            "traffic-medium-commnet-lstm",
-            "traffic-medium-commnet-lstm",
-            false,
-        ),
-        (
-            "traffic-medium-commnet-lstm",
-            "traffic-medium-commnet-lstm full BPTT",
-            true,
-        ),
-        (
-            "traffic-hard-commnet-rnn",
-            "traffic-hard-commnet-rnn",
-            false,
-        ),
+    for (preset, full_bptt) in [
+        ("traffic-medium-commnet-mlp", false),
+        ("traffic-medium-commnet-lstm", false),
+        ("traffic-medium-commnet-lstm", true),
+        ("traffic-hard-commnet-rnn", false),
     ] {
+        let label = format!("{preset}{}", if full_bptt { " full BPTT" } else { "" });
         for threads in [1usize, 2] {
             let mut per_h = Vec::new();
             for h in [0.0f64, 0.5, 1.0] {
-                let mut cfg = presets::load(preset)?;
-                if full_bptt {
-                    cfg.train.bptt = Bptt::Full;
-                }
-                let mut tr = Trainer::new(cfg, threads)?;
+                let mut tr = Trainer::new(load_preset(preset, full_bptt)?, threads)?;
                 tr.set_hardness(h);
                 let m = measure(&mut tr, updates)?;
                 per_h.push(m.episodes_per_s);
@@ -516,6 +493,15 @@ pub fn run(a: &BenchArgs) -> Result<()> {
         }
     }
     Ok(())
+}
+
+/// A preset, with full BPTT (the paper's text) in place of its truncation if asked.
+fn load_preset(name: &str, full_bptt: bool) -> Result<commnet::train::ExperimentConfig> {
+    let mut cfg = presets::load(name)?;
+    if full_bptt {
+        cfg.train.bptt = Bptt::Full;
+    }
+    Ok(cfg)
 }
 
 /// What [`measure`] reports.
