@@ -319,8 +319,9 @@ impl Controller {
     /// What an agent hears from the others, as a term of its pre-activation (None for models
     /// without continuous communication). CommNet: the mean over its neighbours in `b.graph` of
     /// the message C h + b_C, formed on the sender side (MLP/RNN: the bias vanishes without
-    /// neighbours), or for LSTM C mean(h) + b_C formed after the mean (the bias is always
-    /// there), notes 3.2. Fully-connected: T applied to the episode's concatenated state.
+    /// neighbours); the LSTM's C mean(h) + b_C, formed after the mean (the bias is always
+    /// there, notes 3.2), is [`Graph::hear_linear`] in `step`. Fully-connected: T applied to
+    /// the episode's concatenated state.
     /// `pre` plus what this hop hears from the others' `h` (nothing for the independent model).
     /// `pre` may be consumed (its buffer reused): the caller reads only the result.
     fn hear(
@@ -334,14 +335,10 @@ impl Controller {
     ) -> Var {
         if let Some((c, cb)) = m.c {
             let (c, cb) = (g.param(c), g.param(cb));
-            if self.spec.cfg.module == ModuleKind::Lstm {
-                // The LSTM's C4 acts after the mean (notes 3.2), so it is one more product
-                // accumulated into the pre-activation.
-                messages.push(h);
-                let heard = g.comm(h, b.graph);
-                // `pre` is read by this hop alone (the caller's contract).
-                return g.linear_acc_into(heard, c, Some(cb), pre);
-            }
+            debug_assert!(
+                self.spec.cfg.module != ModuleKind::Lstm,
+                "the LSTM hears in `step`"
+            );
             let msg = g.linear(h, c, Some(cb));
             messages.push(msg);
             let heard = g.comm(msg, b.graph);
@@ -478,9 +475,20 @@ impl Controller {
                 let m = self.module(0);
                 let (w, wb) = m.w.expect("recurrent cell has W");
                 let (w, wb) = (g.param(w), g.param(wb));
-                // ex is read here only, so the product goes into its buffer.
-                let mut pre = g.linear_acc_into(h_prev, w, Some(wb), ex);
-                pre = self.hear(g, m, h_prev, b, &mut messages, pre);
+                // ex is read here only, so the products go into its buffer.
+                let mut pre = match m.c {
+                    // The LSTM's C acts after the mean (notes 3.2): E x + W h + C mean(h) in
+                    // one op, one product per column on the broadcast graph.
+                    Some((c, cb)) if lstm => {
+                        messages.push(h_prev);
+                        let (c, cb) = (g.param(c), g.param(cb));
+                        g.hear_linear(h_prev, w, c, Some(wb), Some(cb), ex, b.graph)
+                    }
+                    _ => {
+                        let pre = g.linear_acc_into(h_prev, w, Some(wb), ex);
+                        self.hear(g, m, h_prev, b, &mut messages, pre)
+                    }
+                };
                 if let Some(pw) = prev_words {
                     let heard = self.talk_term(g, b.graph, pw, scratch);
                     pre = g.add(pre, heard);

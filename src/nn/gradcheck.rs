@@ -454,3 +454,123 @@ fn reading_a_consumed_base_panics() {
     let _pre = g.linear_acc_into(x, w, None, ex);
     g.tanh(ex);
 }
+
+/// A graph with three clique weights and both kinds of column without a clique: an episode of
+/// four slots with one dead (weight 1/2), one of four alive (1/3), a lone alive agent, and an
+/// episode of two (weight 1).
+fn mixed_broadcast() -> CommGraph {
+    let alive = [
+        true, true, false, true, true, true, true, true, true, true, true,
+    ];
+    let mut graph = CommGraph::default();
+    graph.broadcast(&[0..4, 4..8, 8..9, 9..11], &alive);
+    graph
+}
+
+#[test]
+fn grad_hear_linear_clique_and_local() {
+    let p = rand_params(
+        &[
+            ("x", 3, 11),
+            ("w", 5, 3),
+            ("c", 5, 3),
+            ("bw", 5, 1),
+            ("bc", 5, 1),
+            ("table", 5, 4),
+        ],
+        21,
+    );
+    let offsets: Vec<u32> = (0..=11).collect();
+    let idx: Vec<u32> = (0..11).map(|j| j % 4).collect();
+    let graph = mixed_broadcast();
+    let mut local = CommGraph::default();
+    local.clear();
+    for r in 0..11 {
+        for s in 0..11 {
+            if s != r && (s as i32 - r as i32).abs() <= 2 {
+                local.push_sender(s, 0.0);
+            }
+        }
+        local.finish_receiver(true);
+    }
+    for (name, gr) in [
+        ("hear_linear broadcast", &graph),
+        ("hear_linear local", &local),
+    ] {
+        check(name, p.clone(), |g| {
+            let v: Vec<Var> = (0..6).map(|i| g.param(ParamId(i))).collect();
+            let ex = g.embed_bag(v[5], None, &offsets, &idx);
+            g.hear_linear(v[0], v[1], v[2], Some(v[3]), Some(v[4]), ex, gr)
+        });
+    }
+}
+
+/// `hear_linear` against the two-product form it replaces (`linear_acc_into`, `comm`,
+/// `linear_acc_into`), in an LSTM-like recurrence with truncated, overlapping backward passes
+/// and deferred weight gradients (notes 4.3): the same values and gradients up to float
+/// rounding, the same with deferral as without.
+#[test]
+fn hear_linear_matches_the_two_product_form() {
+    let d = 3;
+    let p = rand_params(
+        &[
+            ("w", 4 * d, d),
+            ("c", 4 * d, d),
+            ("bw", 4 * d, 1),
+            ("bc", 4 * d, 1),
+            ("table", 4 * d, 5),
+            ("head", 2, d),
+        ],
+        5,
+    );
+    let graph = mixed_broadcast();
+    let n = 11;
+    let run = |fused: bool, defer: bool| {
+        let mut tape = Tape::new();
+        let mut g = tape.graph(&p);
+        let v: Vec<Var> = (0..6).map(|i| g.param(ParamId(i))).collect();
+        let (mut h, mut c) = (g.constant(d, n, 0.1), g.constant(d, n, 0.1));
+        let (mut marks, mut losses, mut values) = (Vec::new(), Vec::new(), Vec::new());
+        for t in 0..6u32 {
+            marks.push(g.mark());
+            let offsets: Vec<u32> = (0..=n as u32).collect();
+            let idx: Vec<u32> = (0..n as u32).map(|j| (j + t) % 5).collect();
+            let ex = g.embed_bag(v[4], None, &offsets, &idx);
+            let pre = if fused {
+                g.hear_linear(h, v[0], v[1], Some(v[2]), Some(v[3]), ex, &graph)
+            } else {
+                let pre = g.linear_acc_into(h, v[0], Some(v[2]), ex);
+                let heard = g.comm(h, &graph);
+                g.linear_acc_into(heard, v[1], Some(v[3]), pre)
+            };
+            values.push(g.value(pre).clone());
+            (h, c) = g.lstm(pre, c);
+            let y = g.linear(h, v[5], None);
+            losses.push(reduce(&mut g, y));
+        }
+        g.set_defer_param_grads(defer);
+        for end in [6usize, 4, 2] {
+            g.backward_from(&losses[end - 2..end], marks[end.saturating_sub(3)]);
+        }
+        g.flush_param_grads();
+        g.set_defer_param_grads(false);
+        (values, tape.param_grads().to_vec())
+    };
+    let (want_v, want_g) = run(false, false);
+    for (fused, defer) in [(true, false), (true, true), (false, true)] {
+        let (got_v, got_g) = run(fused, defer);
+        for (a, b) in want_v.iter().zip(&got_v) {
+            assert!(
+                (a - b).amax() <= 1e-5 * (1.0 + a.amax()),
+                "values {a} vs {b}"
+            );
+        }
+        for (i, (a, b)) in want_g.iter().zip(&got_g).enumerate() {
+            assert!(a.amax() > 0.0, "param {i}: zero gradient");
+            assert!(
+                (a - b).amax() <= 1e-5 * (1.0 + a.amax()),
+                "fused {fused} defer {defer}, param {i}: {a} vs {b}"
+            );
+        }
+    }
+}

@@ -116,6 +116,61 @@ pub fn try_gemm(
     true
 }
 
+/// `c[:, j'] = alpha * A * b[:, j'] + beta * c[:, j']` for the columns `j'` of `cols` only: B's
+/// column j' is the k floats at `b[j' * ldb..]` and C's the m floats at `c[j' * ldc..]`. This is
+/// [`try_gemm`] with the long operand's columns picked by index instead of by stride, so that
+/// products over a subset of a batch's columns (the LSTM's communication classes, notes 3.2 and
+/// `Graph::hear_linear`) read and write the batch in place, without a gather and a scatter.
+/// Returns false, touching nothing, unless [`suits`].
+#[allow(clippy::too_many_arguments)]
+pub fn try_gemm_cols(
+    m: usize,
+    k: usize,
+    cols: &[u32],
+    alpha: f32,
+    a: &[f32],
+    lda: usize,
+    b: &[f32],
+    ldb: usize,
+    beta: f32,
+    c: &mut [f32],
+    ldc: usize,
+) -> bool {
+    if !suits(m, k) || m == 0 || k == 0 {
+        return false;
+    }
+    if cols.is_empty() {
+        return true;
+    }
+    assert!(
+        lda >= m && ldc >= m && ldb >= k,
+        "try_gemm_cols: leading dimensions"
+    );
+    assert!(a.len() >= (k - 1) * lda + m, "try_gemm_cols: A too short");
+    let top = *cols.iter().max().expect("non-empty") as usize;
+    assert!(b.len() >= top * ldb + k, "try_gemm_cols: B too short");
+    assert!(c.len() >= top * ldc + m, "try_gemm_cols: C too short");
+    #[cfg(target_arch = "x86_64")]
+    // SAFETY: AVX-512F was detected at run time (`kernel()`), and the bounds were checked above
+    // for the largest column index, hence for all of them.
+    unsafe {
+        avx512::gemm_cols(
+            m,
+            k,
+            cols,
+            alpha,
+            a.as_ptr(),
+            lda,
+            b.as_ptr(),
+            ldb,
+            beta,
+            c.as_mut_ptr(),
+            ldc,
+        );
+    }
+    true
+}
+
 wide_fn! {
     /// Apply `f` elementwise, `out[i] = f(x[i])`, 16 lanes wide on AVX-512, so the rational tanh
     /// of `tensor::fast_tanh` no longer runs at SSE's 4 (it was 9% of a step).
@@ -283,6 +338,21 @@ mod avx512 {
         }
     }
 
+    /// The lane masks of a panel's `rows` (up to 16 V) rows, one per vector.
+    #[inline(always)]
+    fn row_masks<const V: usize>(rows: usize) -> [__mmask16; 4] {
+        let mut masks: [__mmask16; 4] = [0; 4];
+        for (v, mask) in masks.iter_mut().enumerate().take(V) {
+            let r = rows.saturating_sub(16 * v).min(16);
+            *mask = if r == 16 {
+                0xffff
+            } else {
+                ((1u32 << r) - 1) as u16
+            };
+        }
+        masks
+    }
+
     /// A panel of up to 64 rows: tiles of NR columns, then single columns for the remainder.
     #[inline(always)]
     #[allow(clippy::too_many_arguments)]
@@ -300,15 +370,7 @@ mod avx512 {
         alpha: f32,
         beta: f32,
     ) {
-        let mut masks: [__mmask16; 4] = [0; 4];
-        for (v, mask) in masks.iter_mut().enumerate().take(V) {
-            let r = rows.saturating_sub(16 * v).min(16);
-            *mask = if r == 16 {
-                0xffff
-            } else {
-                ((1u32 << r) - 1) as u16
-            };
-        }
+        let masks = row_masks::<V>(rows);
         let mut j = 0;
         // SAFETY: the column ranges j..j + NR (or j) are below n, as the caller's bounds require.
         unsafe {
@@ -376,6 +438,122 @@ mod avx512 {
                     3 => panel::<3, 8>(rows, k, n, ap, lda, b, rsb, csb, cp, ldc, alpha, beta),
                     2 => panel::<2, 12>(rows, k, n, ap, lda, b, rsb, csb, cp, ldc, alpha, beta),
                     _ => panel::<1, 16>(rows, k, n, ap, lda, b, rsb, csb, cp, ldc, alpha, beta),
+                }
+            }
+            i += 64;
+        }
+    }
+
+    /// [`tile`] with each column's B and C located by pointer (`try_gemm_cols`): B's columns
+    /// are contiguous (row stride 1).
+    #[inline(always)]
+    #[allow(clippy::too_many_arguments, clippy::needless_range_loop)]
+    unsafe fn tile_cols<const V: usize, const NR: usize>(
+        k: usize,
+        a: *const f32,
+        lda: usize,
+        masks: &[__mmask16; 4],
+        b: &[*const f32; NR],
+        c: &[*mut f32; NR],
+        alpha: f32,
+        beta: f32,
+    ) {
+        // SAFETY (whole function): as for `tile`, with column j of B at b[j] (k floats) and of
+        // C at c[j] (the unmasked lanes of 16 V rows).
+        unsafe {
+            let mut acc = [[_mm512_setzero_ps(); NR]; V];
+            let mut ap = a;
+            for p in 0..k {
+                let mut av = [_mm512_setzero_ps(); V];
+                for v in 0..V {
+                    av[v] = _mm512_maskz_loadu_ps(masks[v], ap.wrapping_add(16 * v));
+                }
+                for j in 0..NR {
+                    let bb = _mm512_set1_ps(*b[j].wrapping_add(p));
+                    for v in 0..V {
+                        acc[v][j] = _mm512_fmadd_ps(av[v], bb, acc[v][j]);
+                    }
+                }
+                ap = ap.wrapping_add(lda);
+            }
+            let al = _mm512_set1_ps(alpha);
+            let be = _mm512_set1_ps(beta);
+            for j in 0..NR {
+                let cp = c[j];
+                for v in 0..V {
+                    let mut r = _mm512_mul_ps(acc[v][j], al);
+                    if beta != 0.0 {
+                        let old = _mm512_maskz_loadu_ps(masks[v], cp.wrapping_add(16 * v));
+                        r = _mm512_fmadd_ps(old, be, r);
+                    }
+                    _mm512_mask_storeu_ps(cp.wrapping_add(16 * v), masks[v], r);
+                }
+            }
+        }
+    }
+
+    /// [`panel`] over the listed columns.
+    #[inline(always)]
+    #[allow(clippy::too_many_arguments)]
+    unsafe fn panel_cols<const V: usize, const NR: usize>(
+        rows: usize,
+        k: usize,
+        cols: &[u32],
+        a: *const f32,
+        lda: usize,
+        b: *const f32,
+        ldb: usize,
+        c: *mut f32,
+        ldc: usize,
+        alpha: f32,
+        beta: f32,
+    ) {
+        let masks = row_masks::<V>(rows);
+        let mut chunks = cols.chunks_exact(NR);
+        // SAFETY: every listed column is in bounds (checked by `try_gemm_cols`).
+        unsafe {
+            for ch in &mut chunks {
+                let bs: [*const f32; NR] =
+                    std::array::from_fn(|j| b.wrapping_add(ch[j] as usize * ldb));
+                let cs: [*mut f32; NR] =
+                    std::array::from_fn(|j| c.wrapping_add(ch[j] as usize * ldc));
+                tile_cols::<V, NR>(k, a, lda, &masks, &bs, &cs, alpha, beta);
+            }
+            for &j in chunks.remainder() {
+                let bs = [b.wrapping_add(j as usize * ldb)];
+                let cs = [c.wrapping_add(j as usize * ldc)];
+                tile_cols::<V, 1>(k, a, lda, &masks, &bs, &cs, alpha, beta);
+            }
+        }
+    }
+
+    /// [`gemm`] over the listed columns of B and C (`try_gemm_cols`).
+    #[target_feature(enable = "avx512f")]
+    #[allow(clippy::too_many_arguments)]
+    pub(super) unsafe fn gemm_cols(
+        m: usize,
+        k: usize,
+        cols: &[u32],
+        alpha: f32,
+        a: *const f32,
+        lda: usize,
+        b: *const f32,
+        ldb: usize,
+        beta: f32,
+        c: *mut f32,
+        ldc: usize,
+    ) {
+        let mut i = 0;
+        while i < m {
+            let rows = (m - i).min(64);
+            let (ap, cp) = (a.wrapping_add(i), c.wrapping_add(i));
+            // SAFETY: rows i..i + rows are below m; the caller checked the bounds.
+            unsafe {
+                match rows.div_ceil(16) {
+                    4 => panel_cols::<4, 6>(rows, k, cols, ap, lda, b, ldb, cp, ldc, alpha, beta),
+                    3 => panel_cols::<3, 8>(rows, k, cols, ap, lda, b, ldb, cp, ldc, alpha, beta),
+                    2 => panel_cols::<2, 12>(rows, k, cols, ap, lda, b, ldb, cp, ldc, alpha, beta),
+                    _ => panel_cols::<1, 16>(rows, k, cols, ap, lda, b, ldb, cp, ldc, alpha, beta),
                 }
             }
             i += 64;
@@ -452,6 +630,58 @@ mod tests {
                             (c[i] as f64 - w).abs() <= 1e-4 * (1.0 + w.abs()),
                             "({m},{k},{n}) trans_b {trans_b} alpha {alpha} beta {beta}: c[{i}] = {} want {w}",
                             c[i]
+                        );
+                    }
+                }
+            }
+        }
+    }
+
+    /// The indexed-column product touches exactly the listed columns of C, each as the plain
+    /// product would, for every panel height and tile width (remainders included).
+    #[test]
+    fn gemm_cols_matches_a_naive_product_on_listed_columns_only() {
+        if kernel() != Kernel::Avx512 {
+            eprintln!("no AVX-512 here: the kernel is not used, nothing to compare");
+            return;
+        }
+        for &(m, k, n) in &[
+            (1, 1, 3),
+            (50, 200, 40),
+            (200, 50, 37),
+            (33, 7, 29),
+            (70, 3, 19),
+        ] {
+            let a: Vec<f32> = (0..m * k)
+                .map(|i| ((i * 7 % 13) as f32 - 6.0) * 0.1)
+                .collect();
+            let b: Vec<f32> = (0..k * n)
+                .map(|i| ((i * 5 % 11) as f32 - 5.0) * 0.2)
+                .collect();
+            let want = naive(m, k, n, &a, &b, 1, k);
+            // Every third column, in a scrambled order, plus the last one.
+            let mut cols: Vec<u32> = (0..n as u32).filter(|j| j % 3 == 1).rev().collect();
+            if !cols.contains(&(n as u32 - 1)) {
+                cols.push(n as u32 - 1);
+            }
+            for (alpha, beta) in [(1.0f32, 0.0f32), (0.5, 1.0)] {
+                let old: Vec<f32> = (0..m * n).map(|i| (i % 3) as f32).collect();
+                let mut c = old.clone();
+                assert!(try_gemm_cols(
+                    m, k, &cols, alpha, &a, m, &b, k, beta, &mut c, m
+                ));
+                for j in 0..n {
+                    for i in 0..m {
+                        let x = i + j * m;
+                        let w = if cols.contains(&(j as u32)) {
+                            alpha as f64 * want[x] + beta as f64 * old[x] as f64
+                        } else {
+                            old[x] as f64
+                        };
+                        assert!(
+                            (c[x] as f64 - w).abs() <= 1e-4 * (1.0 + w.abs()),
+                            "({m},{k},{n}) col {j} row {i}: {} want {w}",
+                            c[x]
                         );
                     }
                 }

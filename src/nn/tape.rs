@@ -15,7 +15,7 @@
 use super::kernel::{self, wide_fn};
 use super::lstm_cell;
 use super::params::{ParamId, Params};
-use super::tensor::{Mat, fast_sigmoid, fast_tanh, gemm, reshape};
+use super::tensor::{Mat, fast_sigmoid, fast_tanh, gemm, gemm_cols, reshape};
 
 /// A node of the tape.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
@@ -84,6 +84,27 @@ enum Op {
         /// `w (sum over the clique - self)` instead of a gather over every edge.
         clique: bool,
     },
+    /// `base + W x + C (M x) + b_W + b_C` with M a clique partition ([`Graph::hear_linear`]):
+    /// column t of a clique with weight w is `(W - w C) x_t + w C S`, S the clique's column sum,
+    /// so one product per column where `W x` and `C (M x)` took two.
+    HearLinear {
+        x: Var,
+        /// M x (a `CommMean` node of x), read for C's weight gradient only: x's gradient is
+        /// formed here directly, so this node never receives one.
+        mx: Var,
+        w: Var,
+        c: Var,
+        bw: Option<Var>,
+        bc: Option<Var>,
+        base: Var,
+        /// M in CSR form (the clique sums).
+        offsets: Span,
+        senders: Span,
+        weights: Span,
+        /// `[K, bounds (K + 1), cache index (K), columns grouped by class (N)]`: class k's
+        /// columns are `cols[bounds[k]..bounds[k + 1]]` and take the cached `W - w_k C`.
+        classes: Span,
+    },
     LstmGates(Var),
     LstmCell {
         gates: Var,
@@ -129,6 +150,19 @@ impl Op {
             Op::EmbedBag { table, bias, .. } => {
                 f(table);
                 bias.into_iter().for_each(f);
+            }
+            Op::HearLinear {
+                x,
+                mx,
+                w,
+                c,
+                bw,
+                bc,
+                base,
+                ..
+            } => {
+                [x, mx, w, c, base].into_iter().for_each(&mut f);
+                bw.into_iter().chain(bc).for_each(f);
             }
             Op::AddBias { x, b } => {
                 f(x);
@@ -325,6 +359,12 @@ pub struct Tape {
     /// keeps one sum of the 4d x N gradient instead of three identical copies.
     rides: Vec<bool>,
     deferred_nodes: Vec<u32>,
+    /// [`Graph::hear_linear`]'s class matrices for this pass, `W - w C` and its transpose, made
+    /// once per (W, C, w): the parameters cannot change while a [`Graph`] borrows them.
+    hear_keys: Vec<(u32, u32, u32)>,
+    hear_mats: Vec<Mat>,
+    /// Its scratch: the clique sums and their product with C.
+    hear_tmp: [Mat; 2],
 }
 
 impl Tape {
@@ -344,6 +384,7 @@ impl Tape {
         self.vars.clear();
         self.param_nodes.clear();
         self.param_nodes.resize(params.len(), None);
+        self.hear_keys.clear();
         if self.param_grads.len() != params.len()
             || self
                 .param_grads
@@ -409,6 +450,9 @@ struct Sink<'s> {
     defer_w: bool,
     /// Index of the node being differentiated (the LSTM cell reads its h neighbour's gradient).
     self_index: usize,
+    /// `hear_linear`'s class matrices and scratch.
+    hear_mats: &'s [Mat],
+    hear_tmp: &'s mut [Mat; 2],
 }
 
 impl Sink<'_> {
@@ -603,6 +647,55 @@ fn clique_apply(
                 for ((o, &s), &v) in o.iter_mut().zip(sum.iter()).zip(xt) {
                     *o += w * (s - v);
                 }
+            }
+        }
+    }
+}
+
+/// The column sums of each clique of a clique partition (see [`clique_partition`]), into `out`
+/// (d x cliques, in the order of their leaders), each scaled by the clique's weight when
+/// `wts` is given: `hear_linear`'s S, and `w sum g` in its backward.
+fn clique_sums(d: usize, offs: &[u32], snd: &[u32], wts: Option<&[f32]>, x: &[f32], out: &mut Mat) {
+    let n = offs.len().saturating_sub(1);
+    let leads = (0..n).filter(|&r| is_leader(offs, snd, r));
+    reshape(out, d, leads.clone().count(), false);
+    for (e, r) in leads.enumerate() {
+        let a = offs[r] as usize;
+        let o = &mut out.as_mut_slice()[e * d..(e + 1) * d];
+        o.copy_from_slice(&x[r * d..(r + 1) * d]);
+        for &s in &snd[a..offs[r + 1] as usize] {
+            for (o, &v) in o.iter_mut().zip(&x[s as usize * d..(s as usize + 1) * d]) {
+                *o += v;
+            }
+        }
+        if let Some(w) = wts {
+            let w = w[a];
+            o.iter_mut().for_each(|v| *v *= w);
+        }
+    }
+}
+
+/// Whether receiver r leads its clique: it has senders and comes before all of them.
+#[inline]
+fn is_leader(offs: &[u32], snd: &[u32], r: usize) -> bool {
+    let a = offs[r] as usize;
+    a < offs[r + 1] as usize && snd[a] as usize > r
+}
+
+/// `out[:, t] += w_e p[:, e]` for every member t of clique e (with `wts`), or `+= p[:, e]`
+/// (without): the clique term of `hear_linear` and of its backward.
+fn clique_spread(d: usize, offs: &[u32], snd: &[u32], wts: &[f32], p: &[f32], out: &mut [f32]) {
+    let n = offs.len().saturating_sub(1);
+    let leads = (0..n).filter(|&r| is_leader(offs, snd, r));
+    for (e, r) in leads.enumerate() {
+        let a = offs[r] as usize;
+        let w = if wts.is_empty() { 1.0 } else { wts[a] };
+        let pe = &p[e * d..(e + 1) * d];
+        let members =
+            std::iter::once(r).chain(snd[a..offs[r + 1] as usize].iter().map(|&s| s as usize));
+        for t in members {
+            for (o, &v) in out[t * d..(t + 1) * d].iter_mut().zip(pe) {
+                *o += w * v;
             }
         }
     }
@@ -1043,6 +1136,202 @@ impl<'a> Graph<'a> {
         self.finish(v, out)
     }
 
+    /// `base + W x + C comm(x) + b_W + b_C`, the recurrent CommNet-LSTM step's pre-activation
+    /// `E x + W h + C mean_{j != i} h_j` (notes 3.2: the LSTM's C acts after the mean), where
+    /// nothing else reads `base`, now or later (as for [`Self::linear_acc_into`]).
+    ///
+    /// Why one op: on the broadcast graph of Eq. (2) the mean is `w (S - h_t)` over a clique
+    /// with weight w = 1/(n - 1) and column sum S, so a column's pre-activation is
+    /// `(W - w C) h_t + w C S`: one product per column with the matrix of its class (a clique
+    /// weight, or 0 for the dead and the alone), plus one per clique, where `W h` and `C mean(h)`
+    /// took two per column. The backward pass is the transpose, `dh_t = (W - w C)^T g_t +
+    /// C^T (w sum_{u in clique} g_u)`, so every truncated-BPTT pass (notes 4.3) saves a product
+    /// per column too. The weight gradients stay `g h^T` and `g mean(h)^T`. The results equal
+    /// the two-product form's up to float rounding. Graphs that are not clique partitions
+    /// (local range, Eq. 3) are computed in the two-product form.
+    #[allow(clippy::too_many_arguments)]
+    pub fn hear_linear(
+        &mut self,
+        x: Var,
+        w: Var,
+        c: Var,
+        bw: Option<Var>,
+        bc: Option<Var>,
+        base: Var,
+        graph: &CommGraph,
+    ) -> Var {
+        let clique = if graph.is_broadcast() && !cfg!(debug_assertions) {
+            true
+        } else {
+            let mut leader = std::mem::take(&mut self.tape.tmp_u32);
+            let c = clique_partition(&graph.offsets, &graph.senders, &graph.weights, &mut leader);
+            self.tape.tmp_u32 = leader;
+            c
+        };
+        if !clique {
+            let pre = self.linear_acc_into(x, w, bw, base);
+            let heard = self.comm(x, graph);
+            return self.linear_acc_into(heard, c, bc, pre);
+        }
+        let (d_out, d_in) = self.shape(w);
+        let (xr, n) = self.shape(x);
+        assert_eq!(
+            xr, d_in,
+            "hear_linear: W is {d_out}x{d_in} but x has {xr} rows"
+        );
+        assert_eq!(self.shape(c), (d_out, d_in), "hear_linear: C's shape");
+        assert_eq!(self.shape(base), (d_out, n), "hear_linear: base shape");
+        let mx = self.comm(x, graph);
+        // Group the columns by class: the weight of their clique, or 0 without one.
+        let (offs, wts) = (&graph.offsets, &graph.weights);
+        let class_weight = |r: usize| {
+            let a = offs[r] as usize;
+            if a == offs[r + 1] as usize {
+                0.0
+            } else {
+                wts[a]
+            }
+        };
+        let mut keys = std::mem::take(&mut self.tape.tmp_f32);
+        keys.clear();
+        let mut counts = std::mem::take(&mut self.tape.tmp_u32);
+        counts.clear();
+        for r in 0..n {
+            let wr = class_weight(r);
+            match keys.iter().position(|&k| k.to_bits() == wr.to_bits()) {
+                Some(k) => counts[k] += 1,
+                None => {
+                    keys.push(wr);
+                    counts.push(1);
+                }
+            }
+        }
+        let n_classes = keys.len();
+        let mut layout = Vec::new();
+        std::mem::swap(&mut layout, &mut self.tape.u32s);
+        let start = layout.len();
+        layout.push(n_classes as u32);
+        let mut at = 0u32;
+        layout.push(0);
+        for &k in &counts {
+            at += k;
+            layout.push(at);
+        }
+        for &wk in &keys {
+            layout.push(self.class_matrix(w, c, wk) as u32);
+        }
+        let cols0 = layout.len();
+        layout.resize(cols0 + n, 0);
+        // Counting sort, stable: class k fills cols[bounds[k]..], column order kept within.
+        let mut next = std::mem::take(&mut counts);
+        next.clear();
+        next.extend_from_slice(&layout[start + 1..start + 1 + n_classes]);
+        for r in 0..n {
+            let wr = class_weight(r);
+            let k = keys
+                .iter()
+                .position(|&k| k.to_bits() == wr.to_bits())
+                .unwrap_or(0);
+            layout[cols0 + next[k] as usize] = r as u32;
+            next[k] += 1;
+        }
+        self.tape.tmp_u32 = next;
+        self.tape.tmp_f32 = keys;
+        let classes = Span {
+            start: start as u32,
+            len: (layout.len() - start) as u32,
+        };
+        self.tape.u32s = layout;
+        let offsets = self.span_u32(&graph.offsets);
+        let senders = self.span_u32(&graph.senders);
+        let weights = self.span_f32(&graph.weights);
+        let ng = [x, w, c, base].iter().any(|&v| self.needs(v))
+            || bw.is_some_and(|b| self.needs(b))
+            || bc.is_some_and(|b| self.needs(b));
+        let op = Op::HearLinear {
+            x,
+            mx,
+            w,
+            c,
+            bw,
+            bc,
+            base,
+            offsets,
+            senders,
+            weights,
+            classes,
+        };
+        let (v, mut out) = self.push(op, d_out, n, ng);
+        let t = &mut *self.tape;
+        if matches!(
+            t.nodes[base.index()].op,
+            Op::Linear { .. } | Op::EmbedBag { .. } | Op::HearLinear { .. }
+        ) {
+            std::mem::swap(&mut out, &mut t.values[base.index()]);
+            t.consumed[base.index()] = true;
+        } else {
+            let b = val(&t.nodes, &t.values, self.params, base);
+            out.as_mut_slice().copy_from_slice(b.as_slice());
+        }
+        let (nodes, values, params) = (&t.nodes, &t.values, self.params);
+        let v_of = |u: Var| val(nodes, values, params, u);
+        for b in [bw, bc].into_iter().flatten() {
+            kernel::add_cols(out.as_mut_slice(), v_of(b).as_slice());
+        }
+        let (offs, snd, wts) = (
+            &t.u32s[offsets.range()],
+            &t.u32s[senders.range()],
+            &t.f32s[weights.range()],
+        );
+        let xv = v_of(x);
+        // w C S for each clique, added to its members.
+        let [sums, prods] = &mut t.hear_tmp;
+        clique_sums(d_in, offs, snd, None, xv.as_slice(), sums);
+        reshape(prods, d_out, sums.ncols(), false);
+        gemm(prods, 1.0, v_of(c), false, sums, false, 0.0);
+        clique_spread(d_out, offs, snd, wts, prods.as_slice(), out.as_mut_slice());
+        let lay = &t.u32s[classes.range()];
+        let k = lay[0] as usize;
+        let (bounds, mats, cols) = (&lay[1..k + 2], &lay[k + 2..2 * k + 2], &lay[2 * k + 2..]);
+        for class in 0..k {
+            let a = &t.hear_mats[2 * mats[class] as usize];
+            let cc = &cols[bounds[class] as usize..bounds[class + 1] as usize];
+            gemm_cols(&mut out, 1.0, a, xv, cc, 1.0);
+        }
+        self.finish(v, out)
+    }
+
+    /// The cached `W - w C` of this pass (at `2 i`) and its transpose (at `2 i + 1`): index i.
+    fn class_matrix(&mut self, w: Var, c: Var, wk: f32) -> usize {
+        let t = &mut *self.tape;
+        let key = (w.0, c.0, wk.to_bits());
+        if let Some(i) = t.hear_keys.iter().position(|&k| k == key) {
+            return i;
+        }
+        let i = t.hear_keys.len();
+        t.hear_keys.push(key);
+        if t.hear_mats.len() < 2 * (i + 1) {
+            t.hear_mats.resize_with(2 * (i + 1), || Mat::zeros(0, 0));
+        }
+        let (wv, cv) = (
+            val(&t.nodes, &t.values, self.params, w),
+            val(&t.nodes, &t.values, self.params, c),
+        );
+        let (r, q) = wv.shape();
+        let (a, at) = t.hear_mats[2 * i..2 * i + 2].split_at_mut(1);
+        let (a, at) = (&mut a[0], &mut at[0]);
+        reshape(a, r, q, false);
+        reshape(at, q, r, false);
+        for j in 0..q {
+            for row in 0..r {
+                let e = wv[(row, j)] - wk * cv[(row, j)];
+                a[(row, j)] = e;
+                at[(j, row)] = e;
+            }
+        }
+        i
+    }
+
     /// One LSTM cell (notes 3.1) from the 4d x N pre-activation, blocks in the original code's
     /// order [forget, input, output, candidate], and the previous cell state: returns (h, c) with
     /// c = f * c_prev + i * g and h = tanh(c) * o, where f, i, o are sigmoids and g a tanh.
@@ -1279,6 +1568,15 @@ impl<'a> Graph<'a> {
                             let xv = val(&t.nodes, &t.values, self.params, x);
                             gemm(&mut t.param_grads[p], 1.0, acc, false, xv, true, 1.0);
                         }
+                        Op::HearLinear { x, mx, c, .. } => {
+                            let xv = val(&t.nodes, &t.values, self.params, x);
+                            gemm(&mut t.param_grads[p], 1.0, acc, false, xv, true, 1.0);
+                            let Op::Param(pc) = t.nodes[c.index()].op else {
+                                unreachable!("deferred hear_linear without a C parameter")
+                            };
+                            let mv = &t.values[mx.index()];
+                            gemm(&mut t.param_grads[pc.0], 1.0, acc, false, mv, true, 1.0);
+                        }
                         Op::EmbedBag { offsets, idx, .. } => {
                             let d = node.rows;
                             let (offs, ids) = (&t.u32s[offsets.range()], &t.u32s[idx.range()]);
@@ -1294,7 +1592,11 @@ impl<'a> Graph<'a> {
                     }
                 }
                 match t.nodes[j].op {
-                    Op::Linear { base: Some(b), .. } if t.rides[j] => j = b.index(),
+                    Op::Linear { base: Some(b), .. } | Op::HearLinear { base: b, .. }
+                        if t.rides[j] =>
+                    {
+                        j = b.index()
+                    }
                     _ => break,
                 }
             }
@@ -1345,7 +1647,7 @@ impl<'a> Graph<'a> {
                 // is handed `g` whole (`pass_through`), so its deferred sum gains exactly what
                 // ours would: ride on it.
                 let rides = match node.op {
-                    Op::Linear { base: Some(b), .. } => {
+                    Op::Linear { base: Some(b), .. } | Op::HearLinear { base: b, .. } => {
                         let bi = b.index();
                         bi >= lowest
                             && t.uses[bi] == 1
@@ -1383,6 +1685,8 @@ impl<'a> Graph<'a> {
                 pgrads: &mut t.param_grads,
                 defer_w,
                 self_index: i,
+                hear_mats: &t.hear_mats,
+                hear_tmp: &mut t.hear_tmp,
             };
             let (y, values) = (&t.values[i], &t.values[..]);
             let (u, f, vars) = (&t.u32s[..], &t.f32s[..], &t.vars[..]);
@@ -1449,6 +1753,15 @@ fn defer_target(nodes: &[Node], node: Node) -> Option<usize> {
     let w = match node.op {
         Op::Linear { w, .. } => w,
         Op::EmbedBag { table, .. } => table,
+        // Both weights deferred or neither: the flush forms dW and dC from one sum.
+        Op::HearLinear { w, c, .. } => match nodes[c.index()] {
+            Node {
+                op: Op::Param(_),
+                needs_grad: true,
+                ..
+            } => w,
+            _ => return None,
+        },
         _ => return None,
     };
     match nodes[w.index()] {
@@ -1539,6 +1852,69 @@ fn backward_op(
             pass_through(sink, base, g);
             return;
         }
+        Op::HearLinear {
+            x,
+            mx,
+            w,
+            c,
+            bw,
+            bc,
+            base,
+            offsets,
+            senders,
+            weights,
+            classes,
+        } => {
+            for b in [bw, bc].into_iter().flatten() {
+                if let Some((db, first)) = sink.get(b) {
+                    row_sums_into(g, db, first);
+                }
+            }
+            if !sink.defer_w {
+                for (p, input) in [(w, x), (c, mx)] {
+                    if let Some((dp, first)) = sink.get(p) {
+                        gemm(
+                            dp,
+                            1.0,
+                            g,
+                            false,
+                            v(input),
+                            true,
+                            if first { 0.0 } else { 1.0 },
+                        );
+                    }
+                }
+            }
+            let (offs, snd, wts) = (
+                &u32s[offsets.range()],
+                &u32s[senders.range()],
+                &f32s[weights.range()],
+            );
+            let lay = &u32s[classes.range()];
+            let k = lay[0] as usize;
+            let (bounds, mats, cols) = (&lay[1..k + 2], &lay[k + 2..2 * k + 2], &lay[2 * k + 2..]);
+            let hear_mats = sink.hear_mats;
+            // C^T (w sum_u g_u) per clique, computed before dx is borrowed.
+            let mut prods = std::mem::take(&mut sink.hear_tmp[1]);
+            let sums = &mut sink.hear_tmp[0];
+            clique_sums(node.rows, offs, snd, Some(wts), g.as_slice(), sums);
+            reshape(&mut prods, nodes[x.index()].rows, sums.ncols(), false);
+            gemm(&mut prods, 1.0, v(c), true, sums, false, 0.0);
+            if let Some((dx, first)) = sink.get(x) {
+                // The classes partition the columns, so beta = 0 writes all of a fresh dx.
+                let beta = if first { 0.0 } else { 1.0 };
+                for class in 0..k {
+                    let at = &hear_mats[2 * mats[class] as usize + 1];
+                    let cc = &cols[bounds[class] as usize..bounds[class + 1] as usize];
+                    gemm_cols(dx, 1.0, at, g, cc, beta);
+                }
+                let rows = dx.nrows();
+                clique_spread(rows, offs, snd, &[], prods.as_slice(), dx.as_mut_slice());
+            }
+            sink.hear_tmp[1] = prods;
+            pass_through(sink, base, g);
+            return;
+        }
         _ => {}
     }
     let g: &Mat = g;
@@ -1565,7 +1941,9 @@ fn backward_op(
                 row_sums_into(g, db, first);
             }
         }
-        Op::AddBias { .. } | Op::Add(..) | Op::Reshape(_) => unreachable!("handled above"),
+        Op::AddBias { .. } | Op::Add(..) | Op::Reshape(_) | Op::HearLinear { .. } => {
+            unreachable!("handled above")
+        }
         Op::Mul(a, b) => {
             // Values are read before either gradient is written, so mul(a, a) is right too.
             if let Some((da, first)) = sink.get(a) {

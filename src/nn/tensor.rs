@@ -109,6 +109,47 @@ pub fn gemm(c: &mut Mat, alpha: f32, a: &Mat, ta: bool, b: &Mat, tb: bool, beta:
     }
 }
 
+/// `c[:, j] = alpha * a * b[:, j] + beta * c[:, j]` for the columns j in `cols` only (distinct),
+/// the other columns of `c` untouched: `a` is m x k, `b` k x N, `c` m x N. The AVX-512 kernel
+/// reads and writes the listed columns in place (`kernel::try_gemm_cols`); elsewhere they are
+/// gathered, multiplied by [`gemm`] and scattered back.
+pub fn gemm_cols(c: &mut Mat, alpha: f32, a: &Mat, b: &Mat, cols: &[u32], beta: f32) {
+    let (m, k) = a.shape();
+    assert_eq!(b.nrows(), k, "gemm_cols: inner dimensions differ");
+    assert_eq!(c.shape(), (m, b.ncols()), "gemm_cols: output shape");
+    assert!(
+        cols.iter().all(|&j| (j as usize) < b.ncols()),
+        "gemm_cols: column out of range"
+    );
+    if cols.is_empty() || m == 0 {
+        return;
+    }
+    let (av, bv) = (a.as_slice(), b.as_slice());
+    if super::kernel::try_gemm_cols(m, k, cols, alpha, av, m, bv, k, beta, c.as_mut_slice(), m) {
+        return;
+    }
+    thread_local! {
+        static BUF: std::cell::RefCell<(Mat, Mat)> =
+            std::cell::RefCell::new((Mat::zeros(0, 0), Mat::zeros(0, 0)));
+    }
+    BUF.with_borrow_mut(|(bg, cg)| {
+        reshape(bg, k, cols.len(), false);
+        reshape(cg, m, cols.len(), false);
+        for (i, &j) in cols.iter().enumerate() {
+            let j = j as usize;
+            bg.as_mut_slice()[i * k..(i + 1) * k].copy_from_slice(&bv[j * k..(j + 1) * k]);
+            cg.as_mut_slice()[i * m..(i + 1) * m]
+                .copy_from_slice(&c.as_slice()[j * m..(j + 1) * m]);
+        }
+        gemm(cg, alpha, a, false, bg, false, beta);
+        for (i, &j) in cols.iter().enumerate() {
+            let j = j as usize;
+            c.as_mut_slice()[j * m..(j + 1) * m]
+                .copy_from_slice(&cg.as_slice()[i * m..(i + 1) * m]);
+        }
+    });
+}
+
 /// The register-blocked kernel of `kernel.rs` where it applies: it wants A's columns
 /// contiguous, so a transposed A (the small weight matrix of an input gradient, W^T G) is
 /// transposed into a per-thread buffer first (2,500 floats for a 50 x 50 layer).
