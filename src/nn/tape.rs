@@ -543,10 +543,16 @@ fn row_sums_into(g: &Mat, db: &mut Mat, first: bool) {
     if first {
         db.fill(0.0);
     }
-    let db = db.as_mut_slice();
-    for col in g.as_slice().chunks_exact(rows.max(1)) {
-        for (d, &x) in db.iter_mut().zip(col) {
-            *d += x;
+    row_sums_add(rows, g.as_slice(), db.as_mut_slice());
+}
+
+wide_fn! {
+    /// `db += ` the row sums of the column-major `g` with `rows` rows (a bias gradient).
+    fn row_sums_add(rows: usize, g: &[f32], db: &mut [f32]) {
+        for col in g.chunks_exact(rows.max(1)) {
+            for (d, &x) in db.iter_mut().zip(col) {
+                *d += x;
+            }
         }
     }
 }
@@ -657,20 +663,36 @@ fn clique_apply(
 /// `wts` is given: `hear_linear`'s S, and `w sum g` in its backward.
 fn clique_sums(d: usize, offs: &[u32], snd: &[u32], wts: Option<&[f32]>, x: &[f32], out: &mut Mat) {
     let n = offs.len().saturating_sub(1);
-    let leads = (0..n).filter(|&r| is_leader(offs, snd, r));
-    reshape(out, d, leads.clone().count(), false);
-    for (e, r) in leads.enumerate() {
-        let a = offs[r] as usize;
-        let o = &mut out.as_mut_slice()[e * d..(e + 1) * d];
-        o.copy_from_slice(&x[r * d..(r + 1) * d]);
-        for &s in &snd[a..offs[r + 1] as usize] {
-            for (o, &v) in o.iter_mut().zip(&x[s as usize * d..(s as usize + 1) * d]) {
-                *o += v;
+    let count = (0..n).filter(|&r| is_leader(offs, snd, r)).count();
+    reshape(out, d, count, false);
+    clique_sums_into(d, offs, snd, wts, x, out.as_mut_slice());
+}
+
+wide_fn! {
+    /// [`clique_sums`]' loop, 16 lanes wide on AVX-512.
+    fn clique_sums_into(
+        d: usize,
+        offs: &[u32],
+        snd: &[u32],
+        wts: Option<&[f32]>,
+        x: &[f32],
+        out: &mut [f32],
+    ) {
+        let n = offs.len().saturating_sub(1);
+        let leads = (0..n).filter(|&r| is_leader(offs, snd, r));
+        for (e, r) in leads.enumerate() {
+            let a = offs[r] as usize;
+            let o = &mut out[e * d..(e + 1) * d];
+            o.copy_from_slice(&x[r * d..(r + 1) * d]);
+            for &s in &snd[a..offs[r + 1] as usize] {
+                for (o, &v) in o.iter_mut().zip(&x[s as usize * d..(s as usize + 1) * d]) {
+                    *o += v;
+                }
             }
-        }
-        if let Some(w) = wts {
-            let w = w[a];
-            o.iter_mut().for_each(|v| *v *= w);
+            if let Some(w) = wts {
+                let w = w[a];
+                o.iter_mut().for_each(|v| *v *= w);
+            }
         }
     }
 }
@@ -682,20 +704,28 @@ fn is_leader(offs: &[u32], snd: &[u32], r: usize) -> bool {
     a < offs[r + 1] as usize && snd[a] as usize > r
 }
 
-/// `out[:, t] += w_e p[:, e]` for every member t of clique e (with `wts`), or `+= p[:, e]`
-/// (without): the clique term of `hear_linear` and of its backward.
-fn clique_spread(d: usize, offs: &[u32], snd: &[u32], wts: &[f32], p: &[f32], out: &mut [f32]) {
-    let n = offs.len().saturating_sub(1);
-    let leads = (0..n).filter(|&r| is_leader(offs, snd, r));
-    for (e, r) in leads.enumerate() {
-        let a = offs[r] as usize;
-        let w = if wts.is_empty() { 1.0 } else { wts[a] };
-        let pe = &p[e * d..(e + 1) * d];
-        let members =
-            std::iter::once(r).chain(snd[a..offs[r + 1] as usize].iter().map(|&s| s as usize));
-        for t in members {
-            for (o, &v) in out[t * d..(t + 1) * d].iter_mut().zip(pe) {
-                *o += w * v;
+wide_fn! {
+    /// `out[:, t] += w_e p[:, e]` for every member t of clique e (with `wts`), or `+= p[:, e]`
+    /// (without): the clique term of `hear_linear` and of its backward.
+    fn clique_spread(
+        d: usize,
+        offs: &[u32],
+        snd: &[u32],
+        wts: &[f32],
+        p: &[f32],
+        out: &mut [f32],
+    ) {
+        let n = offs.len().saturating_sub(1);
+        let leads = (0..n).filter(|&r| is_leader(offs, snd, r));
+        for (e, r) in leads.enumerate() {
+            let a = offs[r] as usize;
+            let w = if wts.is_empty() { 1.0 } else { wts[a] };
+            let pe = &p[e * d..(e + 1) * d];
+            let others = snd[a..offs[r + 1] as usize].iter().map(|&s| s as usize);
+            for t in std::iter::once(r).chain(others) {
+                for (o, &v) in out[t * d..(t + 1) * d].iter_mut().zip(pe) {
+                    *o += w * v;
+                }
             }
         }
     }
@@ -1865,9 +1895,18 @@ fn backward_op(
             weights,
             classes,
         } => {
+            // Both biases take the row sums of g: formed once.
+            tmp.clear();
+            tmp.resize(node.rows, 0.0);
+            row_sums_add(node.rows, g.as_slice(), tmp);
             for b in [bw, bc].into_iter().flatten() {
                 if let Some((db, first)) = sink.get(b) {
-                    row_sums_into(g, db, first);
+                    let db = db.as_mut_slice();
+                    if first {
+                        db.copy_from_slice(tmp);
+                    } else {
+                        db.iter_mut().zip(tmp.iter()).for_each(|(o, &x)| *o += x);
+                    }
                 }
             }
             if !sink.defer_w {
