@@ -171,6 +171,63 @@ pub fn try_gemm_cols(
     true
 }
 
+/// `c = alpha * sum_{p in cols} A[:, p] B[:, p]^T + beta * c`, a product whose *inner*
+/// dimension runs over the listed columns only: A's column p is the m floats at `a[p * lda..]`,
+/// B's the n floats at `b[p * ldb..]`, `c` is m x n column-major (`ldc`). The weight gradient
+/// of one communication class of `Graph::hear_linear` (h^T and g over that class's columns).
+/// Returns false, touching nothing, unless [`suits`] the m rows (a short side: the inner
+/// dimension is long by design).
+#[allow(clippy::too_many_arguments)]
+pub fn try_gemm_inner_cols(
+    m: usize,
+    n: usize,
+    cols: &[u32],
+    alpha: f32,
+    a: &[f32],
+    lda: usize,
+    b: &[f32],
+    ldb: usize,
+    beta: f32,
+    c: &mut [f32],
+    ldc: usize,
+) -> bool {
+    if kernel() != Kernel::Avx512 || m == 0 || n == 0 || m > 64 {
+        return false;
+    }
+    assert!(
+        lda >= m && ldb >= n && ldc >= m,
+        "try_gemm_inner_cols: leading dimensions"
+    );
+    assert!(
+        c.len() >= (n - 1) * ldc + m,
+        "try_gemm_inner_cols: C too short"
+    );
+    if let Some(&top) = cols.iter().max() {
+        let top = top as usize;
+        assert!(a.len() >= top * lda + m, "try_gemm_inner_cols: A too short");
+        assert!(b.len() >= top * ldb + n, "try_gemm_inner_cols: B too short");
+    }
+    #[cfg(target_arch = "x86_64")]
+    // SAFETY: AVX-512F was detected at run time (`kernel()`), and the bounds were checked above
+    // for the largest column index.
+    unsafe {
+        avx512::gemm_inner_cols(
+            m,
+            n,
+            cols,
+            alpha,
+            a.as_ptr(),
+            lda,
+            b.as_ptr(),
+            ldb,
+            beta,
+            c.as_mut_ptr(),
+            ldc,
+        );
+    }
+    true
+}
+
 wide_fn! {
     /// Apply `f` elementwise, `out[i] = f(x[i])`, 16 lanes wide on AVX-512, so the rational tanh
     /// of `tensor::fast_tanh` no longer runs at SSE's 4 (it was 9% of a step).
@@ -527,6 +584,116 @@ mod avx512 {
         }
     }
 
+    /// One tile of [`gemm_inner_cols`]: rows `16 V` (masked) x `NR` columns of C (B's rows
+    /// `b..b + NR`), accumulated over the listed inner indices.
+    #[inline(always)]
+    #[allow(clippy::too_many_arguments, clippy::needless_range_loop)]
+    unsafe fn tile_inner<const V: usize, const NR: usize>(
+        cols: &[u32],
+        a: *const f32,
+        lda: usize,
+        masks: &[__mmask16; 4],
+        b: *const f32,
+        ldb: usize,
+        c: *mut f32,
+        ldc: usize,
+        alpha: f32,
+        beta: f32,
+    ) {
+        // SAFETY (whole function): for each listed p, the unmasked lanes of a + p lda + 16 v
+        // and the elements b + p ldb + j (j < NR) are in bounds, as are C's unmasked lanes.
+        unsafe {
+            let mut acc = [[_mm512_setzero_ps(); NR]; V];
+            for &p in cols {
+                let ap = a.wrapping_add(p as usize * lda);
+                let bp = b.wrapping_add(p as usize * ldb);
+                let mut av = [_mm512_setzero_ps(); V];
+                for v in 0..V {
+                    av[v] = _mm512_maskz_loadu_ps(masks[v], ap.wrapping_add(16 * v));
+                }
+                for j in 0..NR {
+                    let bb = _mm512_set1_ps(*bp.wrapping_add(j));
+                    for v in 0..V {
+                        acc[v][j] = _mm512_fmadd_ps(av[v], bb, acc[v][j]);
+                    }
+                }
+            }
+            let al = _mm512_set1_ps(alpha);
+            let be = _mm512_set1_ps(beta);
+            for j in 0..NR {
+                let cp = c.wrapping_add(j * ldc);
+                for v in 0..V {
+                    let mut r = _mm512_mul_ps(acc[v][j], al);
+                    if beta != 0.0 {
+                        let old = _mm512_maskz_loadu_ps(masks[v], cp.wrapping_add(16 * v));
+                        r = _mm512_fmadd_ps(old, be, r);
+                    }
+                    _mm512_mask_storeu_ps(cp.wrapping_add(16 * v), masks[v], r);
+                }
+            }
+        }
+    }
+
+    /// `try_gemm_inner_cols` for m <= 64: one row panel, tiles of 6 columns of C (4 vectors)
+    /// or wider for fewer rows, then single columns.
+    #[target_feature(enable = "avx512f")]
+    #[allow(clippy::too_many_arguments)]
+    pub(super) unsafe fn gemm_inner_cols(
+        m: usize,
+        n: usize,
+        cols: &[u32],
+        alpha: f32,
+        a: *const f32,
+        lda: usize,
+        b: *const f32,
+        ldb: usize,
+        beta: f32,
+        c: *mut f32,
+        ldc: usize,
+    ) {
+        // SAFETY: the caller checked the bounds for m x n and every listed index.
+        unsafe {
+            match m.div_ceil(16) {
+                4 => panel_inner::<4, 6>(m, n, cols, a, lda, b, ldb, c, ldc, alpha, beta),
+                3 => panel_inner::<3, 8>(m, n, cols, a, lda, b, ldb, c, ldc, alpha, beta),
+                2 => panel_inner::<2, 12>(m, n, cols, a, lda, b, ldb, c, ldc, alpha, beta),
+                _ => panel_inner::<1, 16>(m, n, cols, a, lda, b, ldb, c, ldc, alpha, beta),
+            }
+        }
+    }
+
+    #[inline(always)]
+    #[allow(clippy::too_many_arguments)]
+    unsafe fn panel_inner<const V: usize, const NR: usize>(
+        rows: usize,
+        n: usize,
+        cols: &[u32],
+        a: *const f32,
+        lda: usize,
+        b: *const f32,
+        ldb: usize,
+        c: *mut f32,
+        ldc: usize,
+        alpha: f32,
+        beta: f32,
+    ) {
+        let masks = row_masks::<V>(rows);
+        let mut j = 0;
+        // SAFETY: the column ranges j..j + NR (or j) are below n.
+        unsafe {
+            while j + NR <= n {
+                let (bj, cj) = (b.wrapping_add(j), c.wrapping_add(j * ldc));
+                tile_inner::<V, NR>(cols, a, lda, &masks, bj, ldb, cj, ldc, alpha, beta);
+                j += NR;
+            }
+            while j < n {
+                let (bj, cj) = (b.wrapping_add(j), c.wrapping_add(j * ldc));
+                tile_inner::<V, 1>(cols, a, lda, &masks, bj, ldb, cj, ldc, alpha, beta);
+                j += 1;
+            }
+        }
+    }
+
     /// [`gemm`] over the listed columns of B and C (`try_gemm_cols`).
     #[target_feature(enable = "avx512f")]
     #[allow(clippy::too_many_arguments)]
@@ -682,6 +849,55 @@ mod tests {
                             (c[x] as f64 - w).abs() <= 1e-4 * (1.0 + w.abs()),
                             "({m},{k},{n}) col {j} row {i}: {} want {w}",
                             c[x]
+                        );
+                    }
+                }
+            }
+        }
+    }
+
+    /// The product over listed inner indices against a naive sum over the same indices.
+    #[test]
+    fn gemm_inner_cols_matches_a_naive_sum_over_the_listed_columns() {
+        if kernel() != Kernel::Avx512 {
+            eprintln!("no AVX-512 here: the kernel is not used, nothing to compare");
+            return;
+        }
+        for &(m, n, big) in &[
+            (50, 200, 61),
+            (1, 1, 3),
+            (17, 13, 40),
+            (64, 7, 9),
+            (33, 50, 20),
+        ] {
+            let a: Vec<f32> = (0..m * big)
+                .map(|i| ((i * 7 % 13) as f32 - 6.0) * 0.1)
+                .collect();
+            let b: Vec<f32> = (0..n * big)
+                .map(|i| ((i * 5 % 11) as f32 - 5.0) * 0.2)
+                .collect();
+            let cols: Vec<u32> = (0..big as u32).filter(|p| p % 3 != 1).rev().collect();
+            for (alpha, beta) in [(1.0f32, 0.0f32), (0.5, 1.0)] {
+                let old: Vec<f32> = (0..m * n).map(|i| (i % 3) as f32).collect();
+                let mut c = if beta == 0.0 {
+                    vec![f32::NAN; m * n]
+                } else {
+                    old.clone()
+                };
+                assert!(try_gemm_inner_cols(
+                    m, n, &cols, alpha, &a, m, &b, n, beta, &mut c, m
+                ));
+                for j in 0..n {
+                    for i in 0..m {
+                        let sum: f64 = cols
+                            .iter()
+                            .map(|&p| a[i + p as usize * m] as f64 * b[j + p as usize * n] as f64)
+                            .sum();
+                        let w = alpha as f64 * sum + beta as f64 * old[i + j * m] as f64;
+                        let got = c[i + j * m] as f64;
+                        assert!(
+                            (got - w).abs() <= 1e-4 * (1.0 + w.abs()),
+                            "({m},{n}) c[{i},{j}] = {got} want {w}"
                         );
                     }
                 }

@@ -15,7 +15,7 @@
 use super::kernel::{self, wide_fn};
 use super::lstm_cell;
 use super::params::{ParamId, Params};
-use super::tensor::{Mat, fast_sigmoid, fast_tanh, gemm, gemm_cols, reshape};
+use super::tensor::{Mat, fast_sigmoid, fast_tanh, gemm, gemm_cols, gemm_inner_cols, reshape};
 
 /// A node of the tape.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
@@ -89,9 +89,6 @@ enum Op {
     /// so one product per column where `W x` and `C (M x)` took two.
     HearLinear {
         x: Var,
-        /// M x (a `CommMean` node of x), read for C's weight gradient only: x's gradient is
-        /// formed here directly, so this node never receives one.
-        mx: Var,
         w: Var,
         c: Var,
         bw: Option<Var>,
@@ -153,7 +150,6 @@ impl Op {
             }
             Op::HearLinear {
                 x,
-                mx,
                 w,
                 c,
                 bw,
@@ -161,7 +157,7 @@ impl Op {
                 base,
                 ..
             } => {
-                [x, mx, w, c, base].into_iter().for_each(&mut f);
+                [x, w, c, base].into_iter().for_each(&mut f);
                 bw.into_iter().chain(bc).for_each(f);
             }
             Op::AddBias { x, b } => {
@@ -364,7 +360,7 @@ pub struct Tape {
     hear_keys: Vec<(u32, u32, u32)>,
     hear_mats: Vec<Mat>,
     /// Its scratch: the clique sums and their product with C.
-    hear_tmp: [Mat; 2],
+    hear_tmp: [Mat; 5],
 }
 
 impl Tape {
@@ -452,7 +448,7 @@ struct Sink<'s> {
     self_index: usize,
     /// `hear_linear`'s class matrices and scratch.
     hear_mats: &'s [Mat],
-    hear_tmp: &'s mut [Mat; 2],
+    hear_tmp: &'s mut [Mat; 5],
 }
 
 impl Sink<'_> {
@@ -726,6 +722,88 @@ wide_fn! {
                 for (o, &v) in out[t * d..(t + 1) * d].iter_mut().zip(pe) {
                     *o += w * v;
                 }
+            }
+        }
+    }
+}
+
+/// The weight gradients of a `hear_linear` node for output gradient `g` and input `x`,
+/// transposed, into `tmp[3]` (dW^T = x g^T) and `tmp[4]` (dC^T = (M x) g^T); `tmp[0..3]` are
+/// scratch. Why by class: with class k's columns X_k, G_k and weight w_k, dW^T = sum_k X_k G_k^T
+/// and, as M x = w (S - x) on a clique, dC^T = sum_e S_e (w_e sum_{t in e} g_t)^T -
+/// sum_k w_k X_k G_k^T. So one product per column serves both, where `g x^T` and `g (M x)^T`
+/// took two: the last of the step's product pairs that the clique algebra halves.
+fn hear_weight_grads(
+    g: &Mat,
+    x: &Mat,
+    lay: &[u32],
+    (offs, snd, wts): (&[u32], &[u32], &[f32]),
+    tmp: &mut [Mat; 5],
+) {
+    let (d_out, d_in) = (g.nrows(), x.nrows());
+    let (k, bounds, _, cols) = class_layout(lay);
+    let [sums, ssum, part, dwt, dct] = tmp;
+    reshape(dwt, d_in, d_out, false);
+    reshape(dct, d_in, d_out, false);
+    reshape(part, d_in, d_out, false);
+    dwt.as_mut_slice().fill(0.0);
+    // The clique term first: dC^T = S (w sum g)^T.
+    clique_sums(d_out, offs, snd, Some(wts), g.as_slice(), sums);
+    clique_sums(d_in, offs, snd, None, x.as_slice(), ssum);
+    gemm(dct, 1.0, ssum, false, sums, true, 0.0);
+    for class in 0..k {
+        let cc = &cols[bounds[class] as usize..bounds[class + 1] as usize];
+        let wk = class_weight_of(cc, offs, wts);
+        if wk == 0.0 {
+            gemm_inner_cols(dwt, 1.0, x, g, cc, 1.0);
+        } else {
+            gemm_inner_cols(part, 1.0, x, g, cc, 0.0);
+            kernel::zip3(
+                dwt.as_mut_slice(),
+                part.as_slice(),
+                part.as_slice(),
+                |o, p, _| o + p,
+            );
+            kernel::zip3(
+                dct.as_mut_slice(),
+                part.as_slice(),
+                part.as_slice(),
+                |o, p, _| o - wk * p,
+            );
+        }
+    }
+}
+
+/// The weight of the class whose columns are `cc` (all share it): their clique's, or 0.
+fn class_weight_of(cc: &[u32], offs: &[u32], wts: &[f32]) -> f32 {
+    cc.first().map_or(0.0, |&r| {
+        let a = offs[r as usize] as usize;
+        if a == offs[r as usize + 1] as usize {
+            0.0
+        } else {
+            wts[a]
+        }
+    })
+}
+
+/// `hear_linear`'s class layout: (K, bounds, cache indices, grouped columns).
+fn class_layout(lay: &[u32]) -> (usize, &[u32], &[u32], &[u32]) {
+    let k = lay[0] as usize;
+    (k, &lay[1..k + 2], &lay[k + 2..2 * k + 2], &lay[2 * k + 2..])
+}
+
+/// `dst += src^T` (or `dst = src^T` when `first`).
+fn add_transposed(dst: &mut Mat, src: &Mat, first: bool) {
+    let (r, q) = dst.shape();
+    assert_eq!(src.shape(), (q, r), "add_transposed: shapes");
+    let (d, s) = (dst.as_mut_slice(), src.as_slice());
+    for j in 0..q {
+        for i in 0..r {
+            let v = s[j + i * q];
+            if first {
+                d[i + j * r] = v;
+            } else {
+                d[i + j * r] += v;
             }
         }
     }
@@ -1211,7 +1289,6 @@ impl<'a> Graph<'a> {
         );
         assert_eq!(self.shape(c), (d_out, d_in), "hear_linear: C's shape");
         assert_eq!(self.shape(base), (d_out, n), "hear_linear: base shape");
-        let mx = self.comm(x, graph);
         // Group the columns by class: the weight of their clique, or 0 without one.
         let (offs, wts) = (&graph.offsets, &graph.weights);
         let class_weight = |r: usize| {
@@ -1280,7 +1357,6 @@ impl<'a> Graph<'a> {
             || bc.is_some_and(|b| self.needs(b));
         let op = Op::HearLinear {
             x,
-            mx,
             w,
             c,
             bw,
@@ -1315,14 +1391,13 @@ impl<'a> Graph<'a> {
         );
         let xv = v_of(x);
         // w C S for each clique, added to its members.
-        let [sums, prods] = &mut t.hear_tmp;
+        let [sums, prods, ..] = &mut t.hear_tmp;
         clique_sums(d_in, offs, snd, None, xv.as_slice(), sums);
         reshape(prods, d_out, sums.ncols(), false);
         gemm(prods, 1.0, v_of(c), false, sums, false, 0.0);
         clique_spread(d_out, offs, snd, wts, prods.as_slice(), out.as_mut_slice());
         let lay = &t.u32s[classes.range()];
-        let k = lay[0] as usize;
-        let (bounds, mats, cols) = (&lay[1..k + 2], &lay[k + 2..2 * k + 2], &lay[2 * k + 2..]);
+        let (k, bounds, mats, cols) = class_layout(lay);
         for class in 0..k {
             let a = &t.hear_mats[2 * mats[class] as usize];
             let cc = &cols[bounds[class] as usize..bounds[class + 1] as usize];
@@ -1598,14 +1673,29 @@ impl<'a> Graph<'a> {
                             let xv = val(&t.nodes, &t.values, self.params, x);
                             gemm(&mut t.param_grads[p], 1.0, acc, false, xv, true, 1.0);
                         }
-                        Op::HearLinear { x, mx, c, .. } => {
+                        Op::HearLinear {
+                            x,
+                            c,
+                            offsets,
+                            senders,
+                            weights,
+                            classes,
+                            ..
+                        } => {
                             let xv = val(&t.nodes, &t.values, self.params, x);
-                            gemm(&mut t.param_grads[p], 1.0, acc, false, xv, true, 1.0);
+                            let graph = (
+                                &t.u32s[offsets.range()],
+                                &t.u32s[senders.range()],
+                                &t.f32s[weights.range()],
+                            );
+                            let lay = &t.u32s[classes.range()];
+                            hear_weight_grads(acc, xv, lay, graph, &mut t.hear_tmp);
                             let Op::Param(pc) = t.nodes[c.index()].op else {
                                 unreachable!("deferred hear_linear without a C parameter")
                             };
-                            let mv = &t.values[mx.index()];
-                            gemm(&mut t.param_grads[pc.0], 1.0, acc, false, mv, true, 1.0);
+                            let [.., dwt, dct] = &t.hear_tmp;
+                            add_transposed(&mut t.param_grads[p], dwt, false);
+                            add_transposed(&mut t.param_grads[pc.0], dct, false);
                         }
                         Op::EmbedBag { offsets, idx, .. } => {
                             let d = node.rows;
@@ -1884,7 +1974,6 @@ fn backward_op(
         }
         Op::HearLinear {
             x,
-            mx,
             w,
             c,
             bw,
@@ -1910,19 +1999,20 @@ fn backward_op(
                 }
             }
             if !sink.defer_w {
-                for (p, input) in [(w, x), (c, mx)] {
+                let graph = (
+                    &u32s[offsets.range()],
+                    &u32s[senders.range()],
+                    &f32s[weights.range()],
+                );
+                let lay = &u32s[classes.range()];
+                hear_weight_grads(g, v(x), lay, graph, sink.hear_tmp);
+                let mut parts = std::mem::take(sink.hear_tmp);
+                for (p, part) in [(w, &parts[3]), (c, &parts[4])] {
                     if let Some((dp, first)) = sink.get(p) {
-                        gemm(
-                            dp,
-                            1.0,
-                            g,
-                            false,
-                            v(input),
-                            true,
-                            if first { 0.0 } else { 1.0 },
-                        );
+                        add_transposed(dp, part, first);
                     }
                 }
+                std::mem::swap(sink.hear_tmp, &mut parts);
             }
             let (offs, snd, wts) = (
                 &u32s[offsets.range()],
@@ -1930,8 +2020,7 @@ fn backward_op(
                 &f32s[weights.range()],
             );
             let lay = &u32s[classes.range()];
-            let k = lay[0] as usize;
-            let (bounds, mats, cols) = (&lay[1..k + 2], &lay[k + 2..2 * k + 2], &lay[2 * k + 2..]);
+            let (k, bounds, mats, cols) = class_layout(lay);
             let hear_mats = sink.hear_mats;
             // C^T (w sum_u g_u) per clique, computed before dx is borrowed.
             let mut prods = std::mem::take(&mut sink.hear_tmp[1]);

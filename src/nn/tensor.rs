@@ -150,6 +150,53 @@ pub fn gemm_cols(c: &mut Mat, alpha: f32, a: &Mat, b: &Mat, cols: &[u32], beta: 
     });
 }
 
+/// `c = alpha * a[:, cols] b[:, cols]^T + beta * c`: `a` is m x N, `b` n x N, `c` m x n, and the
+/// inner dimension runs over the listed columns only. The AVX-512 kernel reads them in place
+/// (`kernel::try_gemm_inner_cols`, m <= 64); elsewhere they are gathered and [`gemm`] applies.
+pub fn gemm_inner_cols(c: &mut Mat, alpha: f32, a: &Mat, b: &Mat, cols: &[u32], beta: f32) {
+    let (m, n) = (a.nrows(), b.nrows());
+    assert_eq!(
+        a.ncols(),
+        b.ncols(),
+        "gemm_inner_cols: column counts differ"
+    );
+    assert_eq!(c.shape(), (m, n), "gemm_inner_cols: output shape");
+    assert!(
+        cols.iter().all(|&j| (j as usize) < a.ncols()),
+        "gemm_inner_cols: column out of range"
+    );
+    let (av, bv) = (a.as_slice(), b.as_slice());
+    if super::kernel::try_gemm_inner_cols(
+        m,
+        n,
+        cols,
+        alpha,
+        av,
+        m,
+        bv,
+        n,
+        beta,
+        c.as_mut_slice(),
+        m,
+    ) {
+        return;
+    }
+    thread_local! {
+        static BUF: std::cell::RefCell<(Mat, Mat)> =
+            std::cell::RefCell::new((Mat::zeros(0, 0), Mat::zeros(0, 0)));
+    }
+    BUF.with_borrow_mut(|(ag, bg)| {
+        reshape(ag, m, cols.len(), false);
+        reshape(bg, n, cols.len(), false);
+        for (i, &j) in cols.iter().enumerate() {
+            let j = j as usize;
+            ag.as_mut_slice()[i * m..(i + 1) * m].copy_from_slice(&av[j * m..(j + 1) * m]);
+            bg.as_mut_slice()[i * n..(i + 1) * n].copy_from_slice(&bv[j * n..(j + 1) * n]);
+        }
+        gemm(c, alpha, ag, false, bg, true, beta);
+    });
+}
+
 /// The register-blocked kernel of `kernel.rs` where it applies: it wants A's columns
 /// contiguous, so a transposed A (the small weight matrix of an input gradient, W^T G) is
 /// transposed into a per-thread buffer first (2,500 floats for a 50 x 50 layer).
