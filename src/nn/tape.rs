@@ -1757,6 +1757,7 @@ impl<'a> Graph<'a> {
             }
             let mut g = std::mem::take(&mut t.grads[i]);
             let defer_w = t.defer && defer_target(&t.nodes, node).is_some();
+            let mut take_g = false;
             if defer_w {
                 if t.deferred.len() <= i {
                     t.deferred.resize_with(i + 1, || Mat::zeros(0, 0));
@@ -1790,12 +1791,17 @@ impl<'a> Graph<'a> {
                         |o, gg, _| o + gg,
                     );
                 } else {
-                    reshape(acc, node.rows, node.cols, false);
-                    acc.as_mut_slice().copy_from_slice(g.as_slice());
+                    // An embedding bag's backward leaves g intact (it only reads it), so its
+                    // first sum takes the buffer itself afterwards instead of a copy.
+                    if !matches!(node.op, Op::EmbedBag { .. }) {
+                        reshape(acc, node.rows, node.cols, false);
+                        acc.as_mut_slice().copy_from_slice(g.as_slice());
+                    }
                     if !t.rides[i] {
                         t.deferred_nodes.push(i as u32);
                     }
                     t.deferred_init[i] = true;
+                    take_g = matches!(node.op, Op::EmbedBag { .. });
                 }
             }
             let mut sink = Sink {
@@ -1823,6 +1829,9 @@ impl<'a> Graph<'a> {
                 &mut sink,
                 tmp,
             );
+            if take_g {
+                std::mem::swap(&mut t.deferred[i], &mut g);
+            }
             t.grads[i] = g;
         }
     }
