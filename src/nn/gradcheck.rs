@@ -574,3 +574,25 @@ fn hear_linear_matches_the_two_product_form() {
         }
     }
 }
+
+/// Column gathers: a map with repeats and drops, and the identity map (whose backward hands the
+/// gradient over whole), alone and with x read a second time.
+#[test]
+fn grad_gather_cols() {
+    let p = rand_params(&[("x", 3, 5)], 17);
+    check("gather_cols repeats", p.clone(), |g| {
+        let x = g.param(ParamId(0));
+        g.gather_cols(x, &[4, 0, 0, 2])
+    });
+    check("gather_cols identity", p.clone(), |g| {
+        let x = g.param(ParamId(0));
+        let t = g.tanh(x);
+        g.gather_cols(t, &[0, 1, 2, 3, 4])
+    });
+    check("gather_cols identity, x read twice", p, |g| {
+        let x = g.param(ParamId(0));
+        let t = g.tanh(x);
+        let y = g.gather_cols(t, &[0, 1, 2, 3, 4]);
+        g.mul(y, t)
+    });
+}

@@ -120,6 +120,9 @@ enum Op {
     GatherCols {
         x: Var,
         idx: Span,
+        /// The map is `0..n` over all of x's n columns (the carried state when no column
+        /// moved): the backward hands g over whole.
+        identity: bool,
     },
     WeightedSum {
         x: Var,
@@ -1555,7 +1558,13 @@ impl<'a> Graph<'a> {
         );
         let span = self.span_u32(idx);
         let ng = self.needs(x);
-        let (v, mut out) = self.push(Op::GatherCols { x, idx: span }, r, idx.len(), ng);
+        let identity = idx.len() == n && idx.iter().enumerate().all(|(c, &i)| i as usize == c);
+        let op = Op::GatherCols {
+            x,
+            idx: span,
+            identity,
+        };
+        let (v, mut out) = self.push(op, r, idx.len(), ng);
         let (nodes, values, params) = self.vals();
         let xv = val(nodes, values, params, x).as_slice();
         for (o, &i) in out
@@ -1967,7 +1976,10 @@ fn backward_op(
             pass_through(sink, give, g);
             return;
         }
-        Op::Reshape(x) => {
+        Op::Reshape(x)
+        | Op::GatherCols {
+            x, identity: true, ..
+        } => {
             pass_through(sink, x, g);
             return;
         }
@@ -2078,7 +2090,11 @@ fn backward_op(
                 row_sums_into(g, db, first);
             }
         }
-        Op::AddBias { .. } | Op::Add(..) | Op::Reshape(_) | Op::HearLinear { .. } => {
+        Op::AddBias { .. }
+        | Op::Add(..)
+        | Op::Reshape(_)
+        | Op::HearLinear { .. }
+        | Op::GatherCols { identity: true, .. } => {
             unreachable!("handled above")
         }
         Op::Mul(a, b) => {
@@ -2269,7 +2285,7 @@ fn backward_op(
                 }
             }
         }
-        Op::GatherCols { x, idx } => {
+        Op::GatherCols { x, idx, .. } => {
             let r = node.rows;
             if let Some(dx) = sink.get_zeroed(x) {
                 let dxs = dx.as_mut_slice();
