@@ -596,3 +596,47 @@ fn grad_gather_cols() {
         g.mul(y, t)
     });
 }
+
+/// `CommGraph::broadcast` builds, edge for edge and weight for weight, what the general
+/// builder gives for "each alive agent hears the other alive agents of its group, by the
+/// mean", including a group of more than 64 alive agents (built edge by edge).
+#[test]
+fn broadcast_equals_the_edge_by_edge_graph() {
+    let mut s = 12345u64;
+    let mut bit = || {
+        s ^= s << 13;
+        s ^= s >> 7;
+        s ^= s << 17;
+        !s.is_multiple_of(3)
+    };
+    let sizes = [10usize, 1, 3, 20, 70, 2, 10];
+    let mut groups = Vec::new();
+    let mut at = 0;
+    for &n in &sizes {
+        groups.push(at..at + n);
+        at += n;
+    }
+    let mut alive: Vec<bool> = (0..at).map(|_| bit()).collect();
+    alive[sizes[..4].iter().sum::<usize>()..][..70].fill(true);
+    let mut want = CommGraph::default();
+    want.clear();
+    for g in &groups {
+        for r in g.clone() {
+            if alive[r] {
+                for s in g.clone() {
+                    if s != r && alive[s] {
+                        want.push_sender(s, 0.0);
+                    }
+                }
+            }
+            want.finish_receiver(true);
+        }
+    }
+    let mut got = CommGraph::default();
+    got.broadcast(&groups, &alive);
+    assert!(got.is_broadcast());
+    assert_eq!(got.offsets(), want.offsets());
+    assert_eq!(got.senders(), want.senders());
+    let bits = |g: &CommGraph| g.weights().iter().map(|w| w.to_bits()).collect::<Vec<_>>();
+    assert_eq!(bits(&got), bits(&want));
+}

@@ -279,19 +279,51 @@ impl CommGraph {
     /// nothing.
     pub fn broadcast(&mut self, groups: &[std::ops::Range<usize>], alive: &[bool]) {
         self.clear();
+        let mut buf = [0u32; 64];
         for g in groups {
+            // The group's alive members, listed once (on the stack: no allocation); each of
+            // them hears the others with weight 1 / (n - 1), as `finish_receiver(true)` gives.
+            let mut n = 0;
+            for s in g.clone().filter(|&s| alive[s]) {
+                if n == buf.len() {
+                    break;
+                }
+                buf[n] = s as u32;
+                n += 1;
+            }
+            if n == buf.len() {
+                self.broadcast_group_slowly(g.clone(), alive);
+                continue;
+            }
+            let members = &buf[..n];
+            let w = 1.0 / (n.max(2) - 1) as f32;
             for r in g.clone() {
                 if alive[r] {
-                    for s in g.clone() {
-                        if s != r && alive[s] {
-                            self.push_sender(s, 0.0);
+                    for &s in members {
+                        if s as usize != r {
+                            self.senders.push(s);
+                            self.weights.push(w);
                         }
                     }
                 }
-                self.finish_receiver(true);
+                self.offsets.push(self.senders.len() as u32);
             }
         }
         self.cliques = true;
+    }
+
+    /// One group of [`CommGraph::broadcast`] edge by edge (groups of 64 alive agents or more).
+    fn broadcast_group_slowly(&mut self, g: std::ops::Range<usize>, alive: &[bool]) {
+        for r in g.clone() {
+            if alive[r] {
+                for s in g.clone() {
+                    if s != r && alive[s] {
+                        self.push_sender(s, 0.0);
+                    }
+                }
+            }
+            self.finish_receiver(true);
+        }
     }
 
     /// This graph over a new column numbering, into `out`: new receiver `c` takes old receiver
@@ -691,6 +723,41 @@ wide_fn! {
             if let Some(w) = wts {
                 let w = w[a];
                 o.iter_mut().for_each(|v| *v *= w);
+            }
+        }
+    }
+}
+
+wide_fn! {
+    /// `hear_linear`'s forward terms in one pass over `out`: member t of clique e gets
+    /// `bias + w_e p[:, e]`, each column in `lone` (no clique) gets `bias`.
+    fn spread_with_bias(
+        d: usize,
+        graph: (&[u32], &[u32], &[f32]),
+        p: &[f32],
+        bias: &[f32],
+        lone: &[u32],
+        out: &mut [f32],
+    ) {
+        let (offs, snd, wts) = graph;
+        let n = offs.len().saturating_sub(1);
+        let leads = (0..n).filter(|&r| is_leader(offs, snd, r));
+        for (e, r) in leads.enumerate() {
+            let a = offs[r] as usize;
+            let w = wts[a];
+            let pe = &p[e * d..(e + 1) * d];
+            let others = snd[a..offs[r + 1] as usize].iter().map(|&s| s as usize);
+            for t in std::iter::once(r).chain(others) {
+                let o = &mut out[t * d..(t + 1) * d];
+                for ((o, &v), &b) in o.iter_mut().zip(pe).zip(bias) {
+                    *o += b + w * v;
+                }
+            }
+        }
+        for &t in lone {
+            let t = t as usize;
+            for (o, &b) in out[t * d..(t + 1) * d].iter_mut().zip(bias) {
+                *o += b;
             }
         }
     }
@@ -1384,8 +1451,14 @@ impl<'a> Graph<'a> {
         }
         let (nodes, values, params) = (&t.nodes, &t.values, self.params);
         let v_of = |u: Var| val(nodes, values, params, u);
+        // The biases summed once, for the single pass below.
+        let bsum = &mut t.tmp_f32;
+        bsum.clear();
+        bsum.resize(d_out, 0.0);
         for b in [bw, bc].into_iter().flatten() {
-            kernel::add_cols(out.as_mut_slice(), v_of(b).as_slice());
+            bsum.iter_mut()
+                .zip(v_of(b).as_slice())
+                .for_each(|(o, &x)| *o += x);
         }
         let (offs, snd, wts) = (
             &t.u32s[offsets.range()],
@@ -1393,14 +1466,26 @@ impl<'a> Graph<'a> {
             &t.f32s[weights.range()],
         );
         let xv = v_of(x);
-        // w C S for each clique, added to its members.
+        let lay = &t.u32s[classes.range()];
+        let (k, bounds, mats, cols) = class_layout(lay);
+        // w C S for each clique, added to its members with the biases; the biases alone to the
+        // columns of class weight 0 (no clique).
         let [sums, prods, ..] = &mut t.hear_tmp;
         clique_sums(d_in, offs, snd, None, xv.as_slice(), sums);
         reshape(prods, d_out, sums.ncols(), false);
         gemm(prods, 1.0, v_of(c), false, sums, false, 0.0);
-        clique_spread(d_out, offs, snd, wts, prods.as_slice(), out.as_mut_slice());
-        let lay = &t.u32s[classes.range()];
-        let (k, bounds, mats, cols) = class_layout(lay);
+        let lone = (0..k)
+            .map(|class| &cols[bounds[class] as usize..bounds[class + 1] as usize])
+            .find(|cc| class_weight_of(cc, offs, wts) == 0.0)
+            .unwrap_or(&[]);
+        spread_with_bias(
+            d_out,
+            (offs, snd, wts),
+            prods.as_slice(),
+            bsum,
+            lone,
+            out.as_mut_slice(),
+        );
         for class in 0..k {
             let a = &t.hear_mats[2 * mats[class] as usize];
             let cc = &cols[bounds[class] as usize..bounds[class + 1] as usize];
