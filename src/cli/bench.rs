@@ -386,7 +386,7 @@ pub fn run(a: &BenchArgs) -> Result<()> {
     );
     let n = B * J;
     // (label, rows of C, inner, columns of C, A transposed, B transposed)
-    let shapes: [(&str, usize, usize, usize, bool, bool); 7] = [
+    let shapes: [(&str, usize, usize, usize, bool, bool); 8] = [
         ("W(50x50) H(50xN), a hop", D, D, n, false, false),
         (
             "E(50x100) X(100xN), dense encoder",
@@ -399,6 +399,14 @@ pub fn run(a: &BenchArgs) -> Result<()> {
         ("W(200x50) H(50xN), LSTM gates", 4 * D, D, n, false, false),
         ("W(2x50) H(50xN), action head", 2, D, n, false, false),
         ("dY(50xN) H^T, weight gradient", D, n, D, false, true),
+        (
+            "dY(2xN) H^T, action head weight gradient",
+            2,
+            n,
+            D,
+            false,
+            true,
+        ),
         (
             "dZ(200xN) H^T, LSTM weight gradient",
             4 * D,

@@ -215,6 +215,10 @@ fn gemm_fast(
     if !suits(m, k) {
         return false;
     }
+    if m <= SMALL_ROWS && !ta && tb && n > m && small_rows_gradient(c, alpha, a, b, beta, (m, k, n))
+    {
+        return true;
+    }
     // B's element (p, j): b[p + j nrows] as given, b[j + p nrows] transposed.
     let (rsb, csb) = if tb { (b.nrows(), 1) } else { (1, b.nrows()) };
     let ldc = c.nrows();
@@ -240,6 +244,49 @@ fn gemm_fast(
             }
         }
         run(at)
+    })
+}
+
+/// Outputs with at most this many rows (an action head's 1-3) take [`small_rows_gradient`].
+const SMALL_ROWS: usize = 4;
+
+/// `c = alpha g x^T + beta c` with a 1-4 row output (a head's weight gradient, inner dimension
+/// N), where the kernel's tiles would fill 1-4 of 16 lanes: solved as the transposed problem
+/// `C^T = x g^T`, whose rows (x's 50) fill them, then transposed back. (A head's forward `W x`
+/// stays on the kernel: per-column dot products were slower, tried.) Returns false when the
+/// kernel does not take the transposed shape.
+fn small_rows_gradient(
+    c: &mut Mat,
+    alpha: f32,
+    a: &Mat,
+    b: &Mat,
+    beta: f32,
+    (m, k, n): (usize, usize, usize),
+) -> bool {
+    use super::kernel::{suits, try_gemm};
+    thread_local! {
+        static TMP: std::cell::RefCell<Vec<f32>> = const { std::cell::RefCell::new(Vec::new()) };
+    }
+    // b is n x k; its column p (n floats) is the transposed problem's A column.
+    if !suits(n, k) {
+        return false;
+    }
+    TMP.with_borrow_mut(|t| {
+        t.clear();
+        t.resize(n * m, 0.0);
+        let (av, bv) = (a.as_slice(), b.as_slice());
+        if !try_gemm(n, k, m, 1.0, bv, n, av, m, 1, 0.0, t, n) {
+            return false;
+        }
+        let cs = c.as_mut_slice();
+        for j in 0..n {
+            for i in 0..m {
+                let v = alpha * t[j + i * n];
+                let o = &mut cs[i + j * m];
+                *o = if beta == 0.0 { v } else { v + beta * *o };
+            }
+        }
+        true
     })
 }
 
@@ -352,6 +399,39 @@ mod tests {
                     gemm(&mut c, 2.0, &a, ta, &b, tb, 1.0);
                     assert!((&c - &want * 3.0).abs().max() < 1e-4);
                 }
+            }
+        }
+    }
+
+    /// Outputs of 1-4 rows (the heads): `W x` on the kernel, and `g x^T`, which takes
+    /// `small_rows_gradient` on AVX-512 (as its transpose), with k below, at and above 16
+    /// lanes and a long inner dimension, alpha and beta as the tape uses them.
+    #[test]
+    fn gemm_small_row_outputs_match_a_naive_product() {
+        for &(m, k, n) in &[
+            (1, 50, 100),
+            (2, 50, 37),
+            (3, 17, 40),
+            (4, 5, 9),
+            (2, 1440, 50),
+        ] {
+            for tb in [false, true] {
+                let a = Mat::from_fn(m, k, |i, j| ((i * 7 + j * 3) % 11) as f32 * 0.1 - 0.5);
+                let b = if tb {
+                    Mat::from_fn(n, k, |i, j| ((i + 2 * j) % 13) as f32 * 0.05 - 0.3)
+                } else {
+                    Mat::from_fn(k, n, |i, j| ((i + 2 * j) % 13) as f32 * 0.05 - 0.3)
+                };
+                let want = naive(&a, false, &b, tb);
+                let tol = 1e-5 * (1.0 + want.abs().max());
+                let mut c = Mat::from_element(m, n, f32::NAN);
+                gemm(&mut c, 1.0, &a, false, &b, tb, 0.0);
+                assert!((&c - &want).abs().max() < tol, "m{m} k{k} n{n} tb{tb}");
+                gemm(&mut c, 2.0, &a, false, &b, tb, 1.0);
+                assert!(
+                    (&c - &want * 3.0).abs().max() < 3.0 * tol,
+                    "beta = 1: m{m} k{k} n{n} tb{tb}"
+                );
             }
         }
     }
