@@ -2,8 +2,9 @@
 //!
 //! Model code is written once as a forward pass on a [`Graph`]; every op runs eagerly and records
 //! itself, and [`Graph::backward`] walks the record in reverse. The ops are deliberately coarse
-//! (a whole linear layer, an embedding bag, the masked communication mean, an LSTM cell) so that a
-//! CommNet step is a few dozen nodes, not thousands.
+//! (a whole linear layer, an embedding bag, the masked communication mean, the LSTM's
+//! communication product [`Graph::hear_linear`], an LSTM cell) so that a CommNet step is a few
+//! dozen nodes, not thousands.
 //!
 //! Speed rules (rust-stack-notes 2): a [`Tape`] is a workspace reused from step to step: node
 //! values, gradients and the small index arenas keep their allocations, so after the first
@@ -728,41 +729,6 @@ wide_fn! {
     }
 }
 
-wide_fn! {
-    /// `hear_linear`'s forward terms in one pass over `out`: member t of clique e gets
-    /// `bias + w_e p[:, e]`, each column in `lone` (no clique) gets `bias`.
-    fn spread_with_bias(
-        d: usize,
-        graph: (&[u32], &[u32], &[f32]),
-        p: &[f32],
-        bias: &[f32],
-        lone: &[u32],
-        out: &mut [f32],
-    ) {
-        let (offs, snd, wts) = graph;
-        let n = offs.len().saturating_sub(1);
-        let leads = (0..n).filter(|&r| is_leader(offs, snd, r));
-        for (e, r) in leads.enumerate() {
-            let a = offs[r] as usize;
-            let w = wts[a];
-            let pe = &p[e * d..(e + 1) * d];
-            let others = snd[a..offs[r + 1] as usize].iter().map(|&s| s as usize);
-            for t in std::iter::once(r).chain(others) {
-                let o = &mut out[t * d..(t + 1) * d];
-                for ((o, &v), &b) in o.iter_mut().zip(pe).zip(bias) {
-                    *o += b + w * v;
-                }
-            }
-        }
-        for &t in lone {
-            let t = t as usize;
-            for (o, &b) in out[t * d..(t + 1) * d].iter_mut().zip(bias) {
-                *o += b;
-            }
-        }
-    }
-}
-
 /// Whether receiver r leads its clique: it has senders and comes before all of them.
 #[inline]
 fn is_leader(offs: &[u32], snd: &[u32], r: usize) -> bool {
@@ -771,26 +737,44 @@ fn is_leader(offs: &[u32], snd: &[u32], r: usize) -> bool {
 }
 
 wide_fn! {
-    /// `out[:, t] += w_e p[:, e]` for every member t of clique e (with `wts`), or `+= p[:, e]`
-    /// (without): the clique term of `hear_linear` and of its backward.
+    /// `out[:, t] += s_e p[:, e]` for every member t of clique e, with s_e the clique's weight
+    /// when `weighted` and 1 otherwise: the clique term of `hear_linear` (weighted) and of its
+    /// backward. With `bias`, the same pass adds it to every member and to each column of
+    /// `lone` (those in no clique), so that every column gets it once.
     fn clique_spread(
         d: usize,
-        offs: &[u32],
-        snd: &[u32],
-        wts: &[f32],
+        graph: (&[u32], &[u32], &[f32]),
         p: &[f32],
+        weighted: bool,
+        bias: Option<&[f32]>,
+        lone: &[u32],
         out: &mut [f32],
     ) {
+        let (offs, snd, wts) = graph;
         let n = offs.len().saturating_sub(1);
         let leads = (0..n).filter(|&r| is_leader(offs, snd, r));
         for (e, r) in leads.enumerate() {
             let a = offs[r] as usize;
-            let w = if wts.is_empty() { 1.0 } else { wts[a] };
+            let w = if weighted { wts[a] } else { 1.0 };
             let pe = &p[e * d..(e + 1) * d];
             let others = snd[a..offs[r + 1] as usize].iter().map(|&s| s as usize);
             for t in std::iter::once(r).chain(others) {
-                for (o, &v) in out[t * d..(t + 1) * d].iter_mut().zip(pe) {
-                    *o += w * v;
+                let o = &mut out[t * d..(t + 1) * d];
+                match bias {
+                    Some(b) => {
+                        for ((o, &v), &bb) in o.iter_mut().zip(pe).zip(b) {
+                            *o += bb + w * v;
+                        }
+                    }
+                    None => o.iter_mut().zip(pe).for_each(|(o, &v)| *o += w * v),
+                }
+            }
+        }
+        if let Some(b) = bias {
+            for &t in lone {
+                let t = t as usize;
+                for (o, &bb) in out[t * d..(t + 1) * d].iter_mut().zip(b) {
+                    *o += bb;
                 }
             }
         }
@@ -1324,8 +1308,8 @@ impl<'a> Graph<'a> {
     /// weight, or 0 for the dead and the alone), plus one per clique, where `W h` and `C mean(h)`
     /// took two per column. The backward pass is the transpose, `dh_t = (W - w C)^T g_t +
     /// C^T (w sum_{u in clique} g_u)`, so every truncated-BPTT pass (notes 4.3) saves a product
-    /// per column too. The weight gradients stay `g h^T` and `g mean(h)^T`. The results equal
-    /// the two-product form's up to float rounding. Graphs that are not clique partitions
+    /// per column too, and so do the weight gradients (see `hear_weight_grads`). The results
+    /// equal the two-product form's up to float rounding. Graphs that are not clique partitions
     /// (local range, Eq. 3) are computed in the two-product form.
     #[allow(clippy::too_many_arguments)]
     pub fn hear_linear(
@@ -1478,14 +1462,9 @@ impl<'a> Graph<'a> {
             .map(|class| &cols[bounds[class] as usize..bounds[class + 1] as usize])
             .find(|cc| class_weight_of(cc, offs, wts) == 0.0)
             .unwrap_or(&[]);
-        spread_with_bias(
-            d_out,
-            (offs, snd, wts),
-            prods.as_slice(),
-            bsum,
-            lone,
-            out.as_mut_slice(),
-        );
+        let graph = (offs, snd, wts);
+        let (p, o) = (prods.as_slice(), out.as_mut_slice());
+        clique_spread(d_out, graph, p, true, Some(bsum), lone, o);
         for class in 0..k {
             let a = &t.hear_mats[2 * mats[class] as usize];
             let cc = &cols[bounds[class] as usize..bounds[class + 1] as usize];
@@ -2143,7 +2122,8 @@ fn backward_op(
                     gemm_cols(dx, 1.0, at, g, cc, beta);
                 }
                 let rows = dx.nrows();
-                clique_spread(rows, offs, snd, &[], prods.as_slice(), dx.as_mut_slice());
+                let (p, o) = (prods.as_slice(), dx.as_mut_slice());
+                clique_spread(rows, (offs, snd, wts), p, false, None, &[], o);
             }
             sink.hear_tmp[1] = prods;
             pass_through(sink, base, g);
