@@ -342,6 +342,35 @@ wide_fn! {
 mod avx512 {
     use std::arch::x86_64::*;
 
+    /// A finished tile's write-back, shared by the three tile shapes: column j of C (at
+    /// `col(j)`, unmasked lanes) becomes `alpha acc[.][j] + beta C` (C not read when beta = 0).
+    #[inline(always)]
+    #[allow(clippy::needless_range_loop)]
+    unsafe fn store_tile<const V: usize, const NR: usize>(
+        acc: &[[__m512; NR]; V],
+        col: impl Fn(usize) -> *mut f32,
+        masks: &[__mmask16; 4],
+        alpha: f32,
+        beta: f32,
+    ) {
+        // SAFETY: the callers guarantee the unmasked lanes of every col(j) + 16 v are in bounds.
+        unsafe {
+            let al = _mm512_set1_ps(alpha);
+            let be = _mm512_set1_ps(beta);
+            for j in 0..NR {
+                let cp = col(j);
+                for v in 0..V {
+                    let mut r = _mm512_mul_ps(acc[v][j], al);
+                    if beta != 0.0 {
+                        let old = _mm512_maskz_loadu_ps(masks[v], cp.wrapping_add(16 * v));
+                        r = _mm512_fmadd_ps(old, be, r);
+                    }
+                    _mm512_mask_storeu_ps(cp.wrapping_add(16 * v), masks[v], r);
+                }
+            }
+        }
+    }
+
     /// One tile: rows `16 V` (masked) x `NR` columns of C, accumulated over the whole of k.
     #[inline(always)]
     #[allow(clippy::too_many_arguments, clippy::needless_range_loop)]
@@ -379,19 +408,7 @@ mod avx512 {
                 ap = ap.wrapping_add(lda);
                 bp = bp.wrapping_offset(rsb);
             }
-            let al = _mm512_set1_ps(alpha);
-            let be = _mm512_set1_ps(beta);
-            for j in 0..NR {
-                let cp = c.wrapping_add(j * ldc);
-                for v in 0..V {
-                    let mut r = _mm512_mul_ps(acc[v][j], al);
-                    if beta != 0.0 {
-                        let old = _mm512_maskz_loadu_ps(masks[v], cp.wrapping_add(16 * v));
-                        r = _mm512_fmadd_ps(old, be, r);
-                    }
-                    _mm512_mask_storeu_ps(cp.wrapping_add(16 * v), masks[v], r);
-                }
-            }
+            store_tile(&acc, |j| c.wrapping_add(j * ldc), masks, alpha, beta);
         }
     }
 
@@ -533,19 +550,7 @@ mod avx512 {
                 }
                 ap = ap.wrapping_add(lda);
             }
-            let al = _mm512_set1_ps(alpha);
-            let be = _mm512_set1_ps(beta);
-            for j in 0..NR {
-                let cp = c[j];
-                for v in 0..V {
-                    let mut r = _mm512_mul_ps(acc[v][j], al);
-                    if beta != 0.0 {
-                        let old = _mm512_maskz_loadu_ps(masks[v], cp.wrapping_add(16 * v));
-                        r = _mm512_fmadd_ps(old, be, r);
-                    }
-                    _mm512_mask_storeu_ps(cp.wrapping_add(16 * v), masks[v], r);
-                }
-            }
+            store_tile(&acc, |j| c[j], masks, alpha, beta);
         }
     }
 
@@ -618,19 +623,7 @@ mod avx512 {
                     }
                 }
             }
-            let al = _mm512_set1_ps(alpha);
-            let be = _mm512_set1_ps(beta);
-            for j in 0..NR {
-                let cp = c.wrapping_add(j * ldc);
-                for v in 0..V {
-                    let mut r = _mm512_mul_ps(acc[v][j], al);
-                    if beta != 0.0 {
-                        let old = _mm512_maskz_loadu_ps(masks[v], cp.wrapping_add(16 * v));
-                        r = _mm512_fmadd_ps(old, be, r);
-                    }
-                    _mm512_mask_storeu_ps(cp.wrapping_add(16 * v), masks[v], r);
-                }
-            }
+            store_tile(&acc, |j| c.wrapping_add(j * ldc), masks, alpha, beta);
         }
     }
 
