@@ -840,6 +840,17 @@ fn class_weight_of(cc: &[u32], offs: &[u32], wts: &[f32]) -> f32 {
     })
 }
 
+/// A recorded communication graph's CSR arrays (offsets, senders, weights) out of the tape's
+/// arenas.
+fn csr<'a>(
+    u32s: &'a [u32],
+    f32s: &'a [f32],
+    spans: [Span; 3],
+) -> (&'a [u32], &'a [u32], &'a [f32]) {
+    let [o, s, w] = spans;
+    (&u32s[o.range()], &u32s[s.range()], &f32s[w.range()])
+}
+
 /// `hear_linear`'s class layout: (K, bounds, cache indices, grouped columns).
 fn class_layout(lay: &[u32]) -> (usize, &[u32], &[u32], &[u32]) {
     let k = lay[0] as usize;
@@ -1275,10 +1286,10 @@ impl<'a> Graph<'a> {
         let mut sum = std::mem::take(&mut self.tape.tmp_f32);
         let (nodes, values, params) = self.vals();
         let hv = val(nodes, values, params, h).as_slice();
-        let (offs, snd, wts) = (
-            &self.tape.u32s[offsets.range()],
-            &self.tape.u32s[senders.range()],
-            &self.tape.f32s[weights.range()],
+        let (offs, snd, wts) = csr(
+            &self.tape.u32s,
+            &self.tape.f32s,
+            [offsets, senders, weights],
         );
         if clique {
             clique_apply_fast(d, offs, snd, wts, hv, out.as_mut_slice(), true, &mut sum);
@@ -1444,11 +1455,7 @@ impl<'a> Graph<'a> {
                 .zip(v_of(b).as_slice())
                 .for_each(|(o, &x)| *o += x);
         }
-        let (offs, snd, wts) = (
-            &t.u32s[offsets.range()],
-            &t.u32s[senders.range()],
-            &t.f32s[weights.range()],
-        );
+        let (offs, snd, wts) = csr(&t.u32s, &t.f32s, [offsets, senders, weights]);
         let xv = v_of(x);
         let lay = &t.u32s[classes.range()];
         let (k, bounds, mats, cols) = class_layout(lay);
@@ -1756,11 +1763,7 @@ impl<'a> Graph<'a> {
                             ..
                         } => {
                             let xv = val(&t.nodes, &t.values, self.params, x);
-                            let graph = (
-                                &t.u32s[offsets.range()],
-                                &t.u32s[senders.range()],
-                                &t.f32s[weights.range()],
-                            );
+                            let graph = csr(&t.u32s, &t.f32s, [offsets, senders, weights]);
                             let lay = &t.u32s[classes.range()];
                             hear_weight_grads(acc, xv, lay, graph, &mut t.hear_tmp);
                             let Op::Param(pc) = t.nodes[c.index()].op else {
@@ -2083,14 +2086,10 @@ fn backward_op(
                     }
                 }
             }
+            let (offs, snd, wts) = csr(u32s, f32s, [offsets, senders, weights]);
+            let lay = &u32s[classes.range()];
             if !sink.defer_w {
-                let graph = (
-                    &u32s[offsets.range()],
-                    &u32s[senders.range()],
-                    &f32s[weights.range()],
-                );
-                let lay = &u32s[classes.range()];
-                hear_weight_grads(g, v(x), lay, graph, sink.hear_tmp);
+                hear_weight_grads(g, v(x), lay, (offs, snd, wts), sink.hear_tmp);
                 let mut parts = std::mem::take(sink.hear_tmp);
                 for (p, part) in [(w, &parts[3]), (c, &parts[4])] {
                     if let Some((dp, first)) = sink.get(p) {
@@ -2099,12 +2098,6 @@ fn backward_op(
                 }
                 std::mem::swap(sink.hear_tmp, &mut parts);
             }
-            let (offs, snd, wts) = (
-                &u32s[offsets.range()],
-                &u32s[senders.range()],
-                &f32s[weights.range()],
-            );
-            let lay = &u32s[classes.range()];
             let (k, bounds, mats, cols) = class_layout(lay);
             let hear_mats = sink.hear_mats;
             // C^T (w sum_u g_u) per clique, computed before dx is borrowed.
@@ -2250,11 +2243,7 @@ fn backward_op(
             clique,
         } => {
             let d = node.rows;
-            let (offs, snd, wts) = (
-                &u32s[offsets.range()],
-                &u32s[senders.range()],
-                &f32s[weights.range()],
-            );
+            let (offs, snd, wts) = csr(u32s, f32s, [offsets, senders, weights]);
             if clique {
                 // The operator is symmetric on a clique partition: dh = w (G - g_s).
                 if let Some((dh, first)) = sink.get(h) {
