@@ -231,6 +231,13 @@ fn grad_lstm_cell() {
         let (pre, c0) = (g.param(ParamId(0)), g.param(ParamId(1)));
         g.lstm(pre, c0).0
     });
+    // The pre-activation a constant: only c_prev takes a gradient (the cell's throwaway path).
+    let pre_fixed = rand_params(&[("pre", 8, 3)], 81).get(ParamId(0)).clone();
+    check("lstm, c_prev only", p.clone(), |g| {
+        let (pre, c0) = (g.input(&pre_fixed), g.param(ParamId(1)));
+        let (h, c) = g.lstm(pre, c0);
+        g.concat(&[h, c])
+    });
     // Two steps: c_1 gets gradient from step 2's cell and from its own h.
     let p2 = rand_params(&[("pre", 8, 3), ("c_prev", 2, 3), ("pre2", 8, 3)], 18);
     check("lstm, two steps", p2, |g| {

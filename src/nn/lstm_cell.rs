@@ -59,112 +59,94 @@ wide_fn! {
 }
 
 wide_fn! {
-    /// The h node's share of dc: dc (+)= dh * o * (1 - tanh(c)^2).
-    pub fn hidden_backward(d: usize, gates: &[f32], c: &[f32], dh: &[f32], dc: &mut [f32], first: bool) {
-        if first {
-            hidden_backward_body::<true>(d, gates, c, dh, dc)
-        } else {
-            hidden_backward_body::<false>(d, gates, c, dh, dc)
-        }
-    }
-}
-
-#[inline(always)]
-fn hidden_backward_body<const FIRST: bool>(
-    d: usize,
-    gates: &[f32],
-    c: &[f32],
-    dh: &[f32],
-    dc: &mut [f32],
-) {
-    let r = 4 * d;
-    let it = gates.chunks_exact(r.max(1)).zip(c.chunks_exact(d.max(1)));
-    let it = it
-        .zip(dh.chunks_exact(d.max(1)))
-        .zip(dc.chunks_exact_mut(d.max(1)));
-    for (((gc, cc), dhc), dcc) in it {
-        let o = &gc[2 * d..3 * d];
-        let (cc, dhc, dcc) = (&cc[..d], &dhc[..d], &mut dcc[..d]);
-        for k in 0..d {
-            let t = fast_tanh(cc[k]);
-            put::<FIRST>(&mut dcc[k], dhc[k] * o[k] * (1.0 - t * t));
-        }
-    }
-}
-
-wide_fn! {
-    /// The whole pre-activation gradient from dc (the cell's total) and dh (zeros when h got
-    /// none): d pre = [dc c_prev f(1-f), dc g i(1-i), dh tanh(c) o(1-o), dc i (1-g^2)].
+    /// The whole LSTM step's backward in one sweep (the h node's and the cell's, notes 3.1):
+    /// dc = dcn + dh * o * (1 - tanh(c)^2), with dcn the gradient c received from the next
+    /// step (absent: `dcn` empty), then d pre = [dc c_prev f(1-f), dc g i(1-i),
+    /// dh tanh(c) o(1-o), dc i (1-g^2)] and dc_prev (+)= dc * f (skipped when `dcp` is empty).
+    /// The same operations in the same order as three separate loops would do (bit-identical),
+    /// but each column's activations are read once and tanh(c) is formed once: the truncated
+    /// BPTT runs this 2-3 times per step (notes 4.3), over data that has left the L2 cache.
     #[allow(clippy::too_many_arguments)]
-    pub fn pre_backward(
+    pub fn cell_backward(
         d: usize,
         gates: &[f32],
         c_prev: &[f32],
         c: &[f32],
-        dc: &[f32],
+        dcn: &[f32],
         dh: &[f32],
         dpre: &mut [f32],
-        first: bool,
+        first_dpre: bool,
+        dcp: &mut [f32],
+        first_dcp: bool,
     ) {
-        if first {
-            pre_backward_body::<true>(d, gates, c_prev, c, dc, dh, dpre)
-        } else {
-            pre_backward_body::<false>(d, gates, c_prev, c, dc, dh, dpre)
+        let has_dcn = !dcn.is_empty();
+        let want_dcp = !dcp.is_empty();
+        macro_rules! go {
+            ($($n:literal $a:literal $b:literal $c:literal),*) => {
+                match (has_dcn, first_dpre, want_dcp && first_dcp, want_dcp) {
+                    $(($n, $a, $b, $c) => cell_backward_body::<$n, $a, $b, $c>(d, gates, c_prev, c, dcn, dh, dpre, dcp),)*
+                    _ => unreachable!(),
+                }
+            };
         }
+        go!(
+            true true true true, true true false true, true false true true, true false false true,
+            false true true true, false true false true, false false true true, false false false true,
+            true true false false, true false false false, false true false false, false false false false
+        )
     }
 }
 
+#[allow(clippy::too_many_arguments)]
 #[inline(always)]
-fn pre_backward_body<const FIRST: bool>(
+fn cell_backward_body<
+    const HAS_DCN: bool,
+    const FIRST_DP: bool,
+    const FIRST_DCP: bool,
+    const WANT_DCP: bool,
+>(
     d: usize,
     gates: &[f32],
     c_prev: &[f32],
     c: &[f32],
-    dc: &[f32],
+    dcn: &[f32],
     dh: &[f32],
     dpre: &mut [f32],
+    dcp: &mut [f32],
 ) {
     let (r, dd) = (4 * d, d.max(1));
-    let it = gates
-        .chunks_exact(r.max(1))
-        .zip(dpre.chunks_exact_mut(r.max(1)));
-    let it = it.zip(c_prev.chunks_exact(dd)).zip(c.chunks_exact(dd));
-    for ((((gc, dp), cp), cc), (dcc, dhc)) in it.zip(dc.chunks_exact(dd).zip(dh.chunks_exact(dd))) {
+    let n = c.len() / dd;
+    for j in 0..n {
+        // Every slice cut to exactly d (or 4d) before the loop, so both copies vectorise.
+        let gc = &gates[j * r..][..r];
         let (f, i, o, g) = (
             &gc[..d],
             &gc[d..2 * d],
             &gc[2 * d..3 * d],
-            &gc[3 * d..4 * d],
+            &gc[3 * d..][..d],
         );
-        let (df, rest) = dp.split_at_mut(d);
+        let (df, rest) = dpre[j * r..][..r].split_at_mut(d);
         let (di, rest) = rest.split_at_mut(d);
         let (d_o, dg) = rest.split_at_mut(d);
-        let (cp, cc, dcc, dhc) = (&cp[..d], &cc[..d], &dcc[..d], &dhc[..d]);
+        let (d_o, dg) = (&mut d_o[..d], &mut dg[..d]);
+        let at = j * d;
+        let (cp, cc, dhc) = (&c_prev[at..][..d], &c[at..][..d], &dh[at..][..d]);
+        let dnc = if HAS_DCN { &dcn[at..][..d] } else { dhc };
+        let dpc: &mut [f32] = if WANT_DCP {
+            &mut dcp[at..][..d]
+        } else {
+            &mut []
+        };
         for k in 0..d {
-            put::<FIRST>(&mut df[k], dcc[k] * cp[k] * f[k] * (1.0 - f[k]));
-            put::<FIRST>(&mut di[k], dcc[k] * g[k] * i[k] * (1.0 - i[k]));
             let t = fast_tanh(cc[k]);
-            put::<FIRST>(&mut d_o[k], dhc[k] * t * o[k] * (1.0 - o[k]));
-            put::<FIRST>(&mut dg[k], dcc[k] * i[k] * (1.0 - g[k] * g[k]));
-        }
-    }
-}
-
-wide_fn! {
-    /// dc_prev (+)= dc * f.
-    pub fn c_prev_backward(d: usize, gates: &[f32], dc: &[f32], dcp: &mut [f32], first: bool) {
-        let (r, dd) = (4 * d, d.max(1));
-        let it = gates.chunks_exact(r.max(1)).zip(dc.chunks_exact(dd));
-        for ((gc, dcc), o) in it.zip(dcp.chunks_exact_mut(dd)) {
-            let (f, dcc, o) = (&gc[..d], &dcc[..d], &mut o[..d]);
-            if first {
-                for k in 0..d {
-                    o[k] = dcc[k] * f[k];
-                }
-            } else {
-                for k in 0..d {
-                    o[k] += dcc[k] * f[k];
-                }
+            let own = dhc[k] * o[k] * (1.0 - t * t);
+            let dc = if HAS_DCN { dnc[k] + own } else { own };
+            put::<FIRST_DP>(&mut df[k], dc * cp[k] * f[k] * (1.0 - f[k]));
+            put::<FIRST_DP>(&mut di[k], dc * g[k] * i[k] * (1.0 - i[k]));
+            put::<FIRST_DP>(&mut d_o[k], dhc[k] * t * o[k] * (1.0 - o[k]));
+            put::<FIRST_DP>(&mut dg[k], dc * i[k] * (1.0 - g[k] * g[k]));
+            if WANT_DCP {
+                put::<FIRST_DCP>(&mut dpc[k], dc * f[k]);
             }
         }
     }

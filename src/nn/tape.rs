@@ -525,6 +525,19 @@ impl Sink<'_> {
         true
     }
 
+    /// `get`, with the buffer moved out, so that a second input's buffer can be borrowed while
+    /// it is written; hand it back with [`Sink::restore`].
+    fn take(&mut self, v: Var) -> Option<(Mat, bool)> {
+        self.get(v).map(|(m, first)| (std::mem::take(m), first))
+    }
+
+    fn restore(&mut self, v: Var, m: Mat) {
+        match self.nodes[v.index()].op {
+            Op::Param(p) => self.pgrads[p.0] = m,
+            _ => self.grads[v.index()] = m,
+        }
+    }
+
     /// Whether `v` takes a gradient that nothing has written yet (a node, not a parameter).
     fn is_fresh(&self, v: Var) -> bool {
         let n = &self.nodes[v.index()];
@@ -1515,11 +1528,13 @@ impl<'a> Graph<'a> {
     /// order [forget, input, output, candidate], and the previous cell state: returns (h, c) with
     /// c = f * c_prev + i * g and h = tanh(c) * o, where f, i, o are sigmoids and g a tanh.
     ///
-    /// It is three nodes (gate activations, c, h) built back to back, but one backward pass: h's
-    /// node only hands its share to dc, and c's node then forms the whole pre-activation
-    /// gradient, all four blocks, reading dh from the h node next to it. That saves zeroing and
-    /// re-reading the 4d x N gate gradient, about a fifth of an LSTM step (see docs/results.md).
-    /// The gate node itself never receives a gradient, so it is not exposed.
+    /// It is three nodes (gate activations, c, h) built back to back, but one backward sweep
+    /// ([`lstm_cell::cell_backward`]): `backward_from` skips h's node and c's node reads dh
+    /// from it, adds h's share to dc and forms the whole pre-activation gradient, all four
+    /// blocks, and dc_prev. That saves zeroing and re-reading the 4d x N gate gradient (about a
+    /// fifth of an LSTM step) and, since session 10, re-reading each column's activations in
+    /// three loops (see docs/results.md). The gate node never receives a gradient, so it is
+    /// not exposed.
     pub fn lstm(&mut self, pre: Var, c_prev: Var) -> (Var, Var) {
         let gates = self.lstm_gates(pre);
         let c = self.lstm_cell(gates, c_prev);
@@ -1825,10 +1840,16 @@ impl<'a> Graph<'a> {
         }
         for i in (lowest..=top).rev() {
             let node = t.nodes[i];
-            if !t.grad_init[i] || !node.needs_grad {
+            // An LSTM hidden state's gradient waits for its cell, one node down, which takes
+            // the whole step's backward in one sweep (and runs when either got a gradient).
+            let h_waits = lstm_partner(&t.nodes, i + 1) == Some(i) && t.grad_init[i + 1];
+            if !(t.grad_init[i] || h_waits) || !node.needs_grad {
                 continue;
             }
             if let Op::Param(_) | Op::Input = node.op {
+                continue;
+            }
+            if lstm_partner(&t.nodes, i).is_some() {
                 continue;
             }
             let mut g = std::mem::take(&mut t.grads[i]);
@@ -1948,6 +1969,15 @@ wide_fn! {
         sum: &mut Vec<f32>,
     ) {
         clique_apply(d, offs, snd, wts, x, out, first, sum)
+    }
+}
+
+/// The cell node whose backward also does this one's, when node `i` is an LSTM hidden state
+/// (built right after its cell by [`Graph::lstm`]).
+fn lstm_partner(nodes: &[Node], i: usize) -> Option<usize> {
+    match nodes.get(i)?.op {
+        Op::LstmHidden { c, .. } if c.index() + 1 == i => Some(c.index()),
+        _ => None,
     }
 }
 
@@ -2268,8 +2298,10 @@ fn backward_op(
             unreachable!("lstm gate node received a gradient");
         }
         Op::LstmCell { gates, c_prev } => {
-            // gs = dc (from the next step's cell and from this step's h). The h node built
-            // right after this one holds dh; the gates' own derivatives are taken here.
+            // The whole step's backward (see `Graph::lstm`): gs is the dc that later steps sent
+            // (when any did: `init[me]`), the h node right after this one holds dh, untouched
+            // by its own visit, and one sweep forms dc, the pre-activation's gradient (all four
+            // gate blocks) and dc_prev.
             let d = node.rows;
             let Op::LstmGates(pre) = sink.nodes[gates.index()].op else {
                 unreachable!("lstm cell without its gate node")
@@ -2277,42 +2309,48 @@ fn backward_op(
             let gv = v(gates).as_slice();
             let cv = v(c_prev).as_slice();
             let me = sink.self_index;
-            let dh = match sink.nodes.get(me + 1) {
-                Some(Node {
-                    op: Op::LstmHidden { c, .. },
-                    ..
-                }) if c.index() == me && sink.init[me + 1] => {
-                    Some(std::mem::take(&mut sink.grads[me + 1]))
-                }
-                _ => None,
+            let dcn = if sink.init[me] { gs } else { &[][..] };
+            let dh = if lstm_partner(sink.nodes, me + 1) == Some(me) && sink.init[me + 1] {
+                Some(std::mem::take(&mut sink.grads[me + 1]))
+            } else {
+                None
             };
-            if let Some((dp, first)) = sink.get(pre) {
-                let dhs = match &dh {
-                    Some(m) => m.as_slice(),
-                    None => {
-                        tmp.clear();
-                        tmp.resize(gs.len(), 0.0);
-                        &tmp[..]
-                    }
-                };
-                lstm_cell::pre_backward(d, gv, cv, y.as_slice(), gs, dhs, dp.as_mut_slice(), first);
-            }
-            if let Some((dc, first)) = sink.get(c_prev) {
-                lstm_cell::c_prev_backward(d, gv, gs, dc.as_mut_slice(), first);
+            let dhs = match &dh {
+                Some(m) => m.as_slice(),
+                None => {
+                    tmp.clear();
+                    tmp.resize(y.len(), 0.0);
+                    &tmp[..]
+                }
+            };
+            // `get` lends one buffer at a time: the pre-activation's is moved out meanwhile.
+            let mut dp = sink.take(pre);
+            // (No pre-activation gradient wanted but one for c_prev: a throwaway buffer, never
+            // the case in training, where both come from parameters.)
+            let (mut no_dp, mut no_dcp) = (Vec::new(), [0f32; 0]);
+            let (dps, first_dp) = match &mut dp {
+                Some((m, first)) => (m.as_mut_slice(), *first),
+                None => {
+                    no_dp.resize(4 * y.len(), 0.0);
+                    (&mut no_dp[..], true)
+                }
+            };
+            let (dcp, first_dcp) = match sink.get(c_prev) {
+                Some((m, first)) => (m.as_mut_slice(), first),
+                None => (&mut no_dcp[..], false),
+            };
+            let cs = y.as_slice();
+            lstm_cell::cell_backward(d, gv, cv, cs, dcn, dhs, dps, first_dp, dcp, first_dcp);
+            if let Some((m, _)) = dp {
+                sink.restore(pre, m);
             }
             if let Some(dh) = dh {
                 sink.grads[me + 1] = dh;
             }
         }
-        Op::LstmHidden { gates, c } => {
-            // Only dc here; the output gate's gradient is formed by the cell (see above), so this
-            // node's gradient buffer must stay intact until then.
-            let d = node.rows;
-            let gv = v(gates).as_slice();
-            let cv = v(c).as_slice();
-            if let Some((dc, first)) = sink.get(c) {
-                lstm_cell::hidden_backward(d, gv, cv, gs, dc.as_mut_slice(), first);
-            }
+        Op::LstmHidden { .. } => {
+            // Never reached: `backward_from` leaves dh to the cell node just before it.
+            unreachable!("lstm hidden node visited on its own");
         }
         Op::LogSoftmax(x) => {
             let r = node.rows;
