@@ -600,15 +600,24 @@ mod avx512 {
         masks: &[__mmask16; 4],
         b: *const f32,
         ldb: usize,
+        (keep, resume, done): (&mut [[__m512; V]], bool, bool),
         c: *mut f32,
         ldc: usize,
         alpha: f32,
         beta: f32,
     ) {
         // SAFETY (whole function): for each listed p, the unmasked lanes of a + p lda + 16 v
-        // and the elements b + p ldb + j (j < NR) are in bounds, as are C's unmasked lanes.
+        // and the elements b + p ldb + j (j < NR) are in bounds, as are C's unmasked lanes;
+        // `keep` holds NR entries.
         unsafe {
             let mut acc = [[_mm512_setzero_ps(); NR]; V];
+            if resume {
+                for j in 0..NR {
+                    for v in 0..V {
+                        acc[v][j] = keep[j][v];
+                    }
+                }
+            }
             for &p in cols {
                 let ap = a.wrapping_add(p as usize * lda);
                 let bp = b.wrapping_add(p as usize * ldb);
@@ -623,7 +632,15 @@ mod avx512 {
                     }
                 }
             }
-            store_tile(&acc, |j| c.wrapping_add(j * ldc), masks, alpha, beta);
+            if done {
+                store_tile(&acc, |j| c.wrapping_add(j * ldc), masks, alpha, beta);
+            } else {
+                for j in 0..NR {
+                    for v in 0..V {
+                        keep[j][v] = acc[v][j];
+                    }
+                }
+            }
         }
     }
 
@@ -671,18 +688,42 @@ mod avx512 {
         beta: f32,
     ) {
         let masks = row_masks::<V>(rows);
-        let mut j = 0;
+        // The listed columns come in blocks of INNER_BLOCK, each taken through every tile of a
+        // block of C's columns before the next: a block of B (the gradient, cold from the
+        // backward passes) then comes from memory once, not once per tile, which made this
+        // product run at half its warm rate. Each accumulator is parked between blocks in
+        // `keep` and resumed, so every sum runs in the same order as one sweep (same bits).
+        // C_BLOCK is a multiple of every NR used (6, 8, 12, 16).
+        const INNER_BLOCK: usize = 64;
+        const C_BLOCK: usize = 48;
+        let blocks = cols.len().div_ceil(INNER_BLOCK).max(1);
+        let mut j0 = 0;
         // SAFETY: the column ranges j..j + NR (or j) are below n.
         unsafe {
-            while j + NR <= n {
-                let (bj, cj) = (b.wrapping_add(j), c.wrapping_add(j * ldc));
-                tile_inner::<V, NR>(cols, a, lda, &masks, bj, ldb, cj, ldc, alpha, beta);
-                j += NR;
-            }
-            while j < n {
-                let (bj, cj) = (b.wrapping_add(j), c.wrapping_add(j * ldc));
-                tile_inner::<V, 1>(cols, a, lda, &masks, bj, ldb, cj, ldc, alpha, beta);
-                j += 1;
+            let mut keep = [[_mm512_setzero_ps(); V]; C_BLOCK];
+            while j0 < n {
+                let j1 = (j0 + C_BLOCK).min(n);
+                for blk in 0..blocks {
+                    let lo = (blk * INNER_BLOCK).min(cols.len());
+                    let part = &cols[lo..(lo + INNER_BLOCK).min(cols.len())];
+                    let (resume, done) = (blk > 0, blk + 1 == blocks);
+                    let mut j = j0;
+                    while j + NR <= j1 {
+                        let (bj, cj) = (b.wrapping_add(j), c.wrapping_add(j * ldc));
+                        let kp = (&mut keep[j - j0..j - j0 + NR], resume, done);
+                        tile_inner::<V, NR>(
+                            part, a, lda, &masks, bj, ldb, kp, cj, ldc, alpha, beta,
+                        );
+                        j += NR;
+                    }
+                    while j < j1 {
+                        let (bj, cj) = (b.wrapping_add(j), c.wrapping_add(j * ldc));
+                        let kp = (&mut keep[j - j0..j - j0 + 1], resume, done);
+                        tile_inner::<V, 1>(part, a, lda, &masks, bj, ldb, kp, cj, ldc, alpha, beta);
+                        j += 1;
+                    }
+                }
+                j0 = j1;
             }
         }
     }
@@ -862,6 +903,10 @@ mod tests {
             (17, 13, 40),
             (64, 7, 9),
             (33, 50, 20),
+            // Several blocks of listed columns and of C's columns (the blocked sweep).
+            (50, 200, 300),
+            (20, 100, 130),
+            (50, 9, 0),
         ] {
             let a: Vec<f32> = (0..m * big)
                 .map(|i| ((i * 7 % 13) as f32 - 6.0) * 0.1)
@@ -892,6 +937,14 @@ mod tests {
                             (got - w).abs() <= 1e-4 * (1.0 + w.abs()),
                             "({m},{n}) c[{i},{j}] = {got} want {w}"
                         );
+                        // Blocking must not reorder a sum: the same bits as one fused
+                        // multiply-add chain over the listed columns, in their order.
+                        if alpha == 1.0 && beta == 0.0 {
+                            let chain = cols.iter().fold(0f32, |s, &p| {
+                                a[i + p as usize * m].mul_add(b[j + p as usize * n], s)
+                            });
+                            assert_eq!(got as f32, chain, "({m},{n}) c[{i},{j}] not one chain");
+                        }
                     }
                 }
             }
