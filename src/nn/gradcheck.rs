@@ -553,6 +553,11 @@ fn hear_linear_matches_the_two_product_form() {
             values.push(g.value(pre).clone());
             (h, c) = g.lstm(pre, c);
             let y = g.linear(h, v[5], None);
+            // The dead column 2 and the lone column 8 carry no loss from step 2 on, like parked
+            // slots: whole stretches of their columns get no gradient in some passes.
+            let quiet = |j: usize| t >= 2 && (j == 2 || j == 8);
+            let mask = g.input(&Mat::from_fn(2, n, |_, j| if quiet(j) { 0.0 } else { 1.0 }));
+            let y = g.mul(y, mask);
             losses.push(reduce(&mut g, y));
         }
         g.set_defer_param_grads(defer);
@@ -580,6 +585,63 @@ fn hear_linear_matches_the_two_product_form() {
             );
         }
     }
+}
+
+/// Finite differences through an LSTM recurrence over `hear_linear` where some columns get no
+/// gradient at the later steps (a dead and a lone column whose losses stop, as a parked slot's
+/// do): the cell's backward and the weight-0 class skip those columns, and must give exactly
+/// what the full computation gives.
+#[test]
+fn grad_lstm_with_quiet_columns() {
+    let d = 2;
+    let p = rand_params(
+        &[
+            ("w", 4 * d, d),
+            ("c", 4 * d, d),
+            ("bw", 4 * d, 1),
+            ("table", 4 * d, 5),
+            ("head", 2, d),
+        ],
+        23,
+    );
+    let graph = mixed_broadcast();
+    let n = 11;
+    let build_with = |g: &mut Graph, masked: bool| {
+        let v: Vec<Var> = (0..5).map(|i| g.param(ParamId(i))).collect();
+        let (mut h, mut c) = (g.constant(d, n, 0.1), g.constant(d, n, 0.1));
+        let mut outs = Vec::new();
+        for t in 0..4u32 {
+            let offsets: Vec<u32> = (0..=n as u32).collect();
+            let idx: Vec<u32> = (0..n as u32).map(|j| (j + t) % 5).collect();
+            let ex = g.embed_bag(v[3], None, &offsets, &idx);
+            let pre = g.hear_linear(h, v[0], v[1], Some(v[2]), None, ex, &graph);
+            (h, c) = g.lstm(pre, c);
+            let y = g.linear(h, v[4], None);
+            let quiet = |j: usize| masked && ((t >= 1 && j == 2) || (t >= 2 && j == 8));
+            let mask = g.input(&Mat::from_fn(2, n, |_, j| if quiet(j) { 0.0 } else { 1.0 }));
+            outs.push(g.mul(y, mask));
+        }
+        g.concat(&outs)
+    };
+    check("lstm, quiet columns", p.clone(), |g| build_with(g, true));
+    // Skipped columns must be written as zeros, not left holding an earlier pass's values: a
+    // tape reused after an unmasked pass with other parameters gives the fresh tape's bits.
+    let grads = |tape: &mut Tape, params: &Params, masked: bool| {
+        let mut g = tape.graph(params);
+        let out = build_with(&mut g, masked);
+        let loss = reduce(&mut g, out);
+        g.backward(loss);
+        tape.param_grads().to_vec()
+    };
+    let mut other = p.clone();
+    for m in other.values_mut() {
+        m.iter_mut().for_each(|x| *x = -2.0 * *x + 0.3);
+    }
+    let fresh = grads(&mut Tape::new(), &p, true);
+    let mut reused = Tape::new();
+    grads(&mut reused, &other, false);
+    reused.zero_param_grads();
+    assert_eq!(grads(&mut reused, &p, true), fresh);
 }
 
 /// Column gathers: a map with repeats and drops, and the identity map (whose backward hands the

@@ -63,6 +63,7 @@ wide_fn! {
     /// dc = dcn + dh * o * (1 - tanh(c)^2), with dcn the gradient c received from the next
     /// step (absent: `dcn` empty), then d pre = [dc c_prev f(1-f), dc g i(1-i),
     /// dh tanh(c) o(1-o), dc i (1-g^2)] and dc_prev (+)= dc * f (skipped when `dcp` is empty).
+    /// `quiet[j]` tells whether column j received no gradient at all (so gave zeros).
     /// The same operations in the same order as three separate loops would do (bit-identical),
     /// but each column's activations are read once and tanh(c) is formed once: the truncated
     /// BPTT runs this 2-3 times per step (notes 4.3), over data that has left the L2 cache.
@@ -78,13 +79,14 @@ wide_fn! {
         first_dpre: bool,
         dcp: &mut [f32],
         first_dcp: bool,
+        quiet: &mut [bool],
     ) {
         let has_dcn = !dcn.is_empty();
         let want_dcp = !dcp.is_empty();
         macro_rules! go {
             ($($n:literal $a:literal $b:literal $c:literal),*) => {
                 match (has_dcn, first_dpre, want_dcp && first_dcp, want_dcp) {
-                    $(($n, $a, $b, $c) => cell_backward_body::<$n, $a, $b, $c>(d, gates, c_prev, c, dcn, dh, dpre, dcp),)*
+                    $(($n, $a, $b, $c) => cell_backward_body::<$n, $a, $b, $c>(d, gates, c_prev, c, dcn, dh, dpre, dcp, quiet),)*
                     _ => unreachable!(),
                 }
             };
@@ -94,6 +96,28 @@ wide_fn! {
             false true true true, false true false true, false false true true, false false false true,
             true true false false, true false false false, false true false false, false false false false
         )
+    }
+}
+
+/// Whether every element is +0 or -0 (NaN and infinities count as non-zero, so a NaN still
+/// reaches the trainer's guard). Branch-free within 16-lane blocks, so they vectorise, and it
+/// stops at the first block holding a non-zero.
+#[inline(always)]
+pub fn is_zero(x: &[f32]) -> bool {
+    x.chunks(16)
+        .all(|b| b.iter().fold(0u32, |m, &v| m | (v.to_bits() << 1)) == 0)
+}
+
+/// Zero a short slice with 16-lane stores in place (a column: `fill` would call memset,
+/// whose call costs more than the stores at these lengths).
+#[inline(always)]
+pub fn zero(x: &mut [f32]) {
+    let mut it = x.chunks_exact_mut(16);
+    for b in &mut it {
+        b.copy_from_slice(&[0.0; 16]);
+    }
+    for v in it.into_remainder() {
+        *v = 0.0;
     }
 }
 
@@ -113,9 +137,11 @@ fn cell_backward_body<
     dh: &[f32],
     dpre: &mut [f32],
     dcp: &mut [f32],
+    quiet: &mut [bool],
 ) {
     let (r, dd) = (4 * d, d.max(1));
     let n = c.len() / dd;
+    assert_eq!(quiet.len(), n, "cell_backward: one quiet flag per column");
     for j in 0..n {
         // Every slice cut to exactly d (or 4d) before the loop, so both copies vectorise.
         let gc = &gates[j * r..][..r];
@@ -125,10 +151,6 @@ fn cell_backward_body<
             &gc[2 * d..3 * d],
             &gc[3 * d..][..d],
         );
-        let (df, rest) = dpre[j * r..][..r].split_at_mut(d);
-        let (di, rest) = rest.split_at_mut(d);
-        let (d_o, dg) = rest.split_at_mut(d);
-        let (d_o, dg) = (&mut d_o[..d], &mut dg[..d]);
         let at = j * d;
         let (cp, cc, dhc) = (&c_prev[at..][..d], &c[at..][..d], &dh[at..][..d]);
         let dnc = if HAS_DCN { &dcn[at..][..d] } else { dhc };
@@ -137,6 +159,23 @@ fn cell_backward_body<
         } else {
             &mut []
         };
+        // A column that received no gradient (a parked slot outside this pass's reach: its car
+        // has gone and no later step of the window uses the slot) gives exact zeros: write
+        // them, or add nothing, without reading its activations.
+        quiet[j] = is_zero(dhc) && (!HAS_DCN || is_zero(dnc));
+        if quiet[j] {
+            if FIRST_DP {
+                zero(&mut dpre[j * r..][..r]);
+            }
+            if WANT_DCP && FIRST_DCP {
+                zero(dpc);
+            }
+            continue;
+        }
+        let (df, rest) = dpre[j * r..][..r].split_at_mut(d);
+        let (di, rest) = rest.split_at_mut(d);
+        let (d_o, dg) = rest.split_at_mut(d);
+        let (d_o, dg) = (&mut d_o[..d], &mut dg[..d]);
         for k in 0..d {
             let t = fast_tanh(cc[k]);
             let own = dhc[k] * o[k] * (1.0 - t * t);

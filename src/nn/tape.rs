@@ -397,6 +397,12 @@ pub struct Tape {
     hear_mats: Vec<Mat>,
     /// Its scratch: the clique sums and their product with C.
     hear_tmp: [Mat; 5],
+    /// Its column lists with the gradient-free columns left out (see `live_columns`).
+    live_cols: Vec<u32>,
+    /// Which columns of an LSTM pre-activation's fresh gradient are exact zeros, as the cell's
+    /// backward found (`quiet.0` = that node, or u32::MAX): its `hear_linear` reads this
+    /// instead of scanning the gradient.
+    quiet: (u32, Vec<bool>),
 }
 
 impl Tape {
@@ -485,6 +491,8 @@ struct Sink<'s> {
     /// `hear_linear`'s class matrices and scratch.
     hear_mats: &'s [Mat],
     hear_tmp: &'s mut [Mat; 5],
+    live_cols: &'s mut Vec<u32>,
+    quiet: &'s mut (u32, Vec<bool>),
 }
 
 impl Sink<'_> {
@@ -501,6 +509,10 @@ impl Sink<'_> {
         if first {
             reshape(&mut self.grads[i], n.rows, n.cols, false);
             self.init[i] = true;
+            // Unit tests poison a buffer handed out to be written: an element an op forgets
+            // to write then shows up as NaN in the gradients.
+            #[cfg(test)]
+            self.grads[i].fill(f32::NAN);
         }
         Some((&mut self.grads[i], first))
     }
@@ -806,6 +818,7 @@ fn hear_weight_grads(
     lay: &[u32],
     (offs, snd, wts): (&[u32], &[u32], &[f32]),
     tmp: &mut [Mat; 5],
+    live: &mut Vec<u32>,
 ) {
     let (d_out, d_in) = (g.nrows(), x.nrows());
     let (k, bounds, _, cols) = class_layout(lay);
@@ -822,7 +835,8 @@ fn hear_weight_grads(
         let cc = &cols[bounds[class] as usize..bounds[class + 1] as usize];
         let wk = class_weight_of(cc, offs, wts);
         if wk == 0.0 {
-            gemm_inner_cols(dwt, 1.0, x, g, cc, 1.0);
+            live_columns(g, cc, live);
+            gemm_inner_cols(dwt, 1.0, x, g, live, 1.0);
         } else {
             gemm_inner_cols(part, 1.0, x, g, cc, 0.0);
             kernel::zip3(
@@ -837,6 +851,21 @@ fn hear_weight_grads(
                 part.as_slice(),
                 |o, p, _| o - wk * p,
             );
+        }
+    }
+}
+
+/// The columns of `cc` where `g` is not all zero, into `live`. Used on the class of weight 0
+/// (dead slots and lone agents): under truncated BPTT a parked slot whose car has gone gets no
+/// gradient until a later step of the pass re-uses it, often never (notes 3.2 point 5, 4.3),
+/// and its products would only add exact zeros.
+fn live_columns(g: &Mat, cc: &[u32], live: &mut Vec<u32>) {
+    let r = g.nrows().max(1);
+    let gs = g.as_slice();
+    live.clear();
+    for &j in cc {
+        if !lstm_cell::is_zero(&gs[j as usize * r..][..r]) {
+            live.push(j);
         }
     }
 }
@@ -1780,7 +1809,14 @@ impl<'a> Graph<'a> {
                             let xv = val(&t.nodes, &t.values, self.params, x);
                             let graph = csr(&t.u32s, &t.f32s, [offsets, senders, weights]);
                             let lay = &t.u32s[classes.range()];
-                            hear_weight_grads(acc, xv, lay, graph, &mut t.hear_tmp);
+                            hear_weight_grads(
+                                acc,
+                                xv,
+                                lay,
+                                graph,
+                                &mut t.hear_tmp,
+                                &mut t.live_cols,
+                            );
                             let Op::Param(pc) = t.nodes[c.index()].op else {
                                 unreachable!("deferred hear_linear without a C parameter")
                             };
@@ -1825,6 +1861,7 @@ impl<'a> Graph<'a> {
     pub fn backward_from(&mut self, seeds: &[Var], lowest: usize) {
         let t = &mut *self.tape;
         t.grad_init.iter_mut().for_each(|b| *b = false);
+        t.quiet.0 = u32::MAX;
         let Some(top) = seeds.iter().map(|s| s.index()).max() else {
             return;
         };
@@ -1910,6 +1947,8 @@ impl<'a> Graph<'a> {
                 self_index: i,
                 hear_mats: &t.hear_mats,
                 hear_tmp: &mut t.hear_tmp,
+                live_cols: &mut t.live_cols,
+                quiet: &mut t.quiet,
             };
             let (y, values) = (&t.values[i], &t.values[..]);
             let (u, f, vars) = (&t.u32s[..], &t.f32s[..], &t.vars[..]);
@@ -2119,7 +2158,8 @@ fn backward_op(
             let (offs, snd, wts) = csr(u32s, f32s, [offsets, senders, weights]);
             let lay = &u32s[classes.range()];
             if !sink.defer_w {
-                hear_weight_grads(g, v(x), lay, (offs, snd, wts), sink.hear_tmp);
+                let live = &mut *sink.live_cols;
+                hear_weight_grads(g, v(x), lay, (offs, snd, wts), sink.hear_tmp, live);
                 let mut parts = std::mem::take(sink.hear_tmp);
                 for (p, part) in [(w, &parts[3]), (c, &parts[4])] {
                     if let Some((dp, first)) = sink.get(p) {
@@ -2136,18 +2176,47 @@ fn backward_op(
             clique_sums(node.rows, offs, snd, Some(wts), g.as_slice(), sums);
             reshape(&mut prods, nodes[x.index()].rows, sums.ncols(), false);
             gemm(&mut prods, 1.0, v(c), true, sums, false, 0.0);
+            let mut live = std::mem::take(&mut *sink.live_cols);
+            let quiet = std::mem::take(sink.quiet);
+            let told = quiet.0 as usize == sink.self_index;
             if let Some((dx, first)) = sink.get(x) {
                 // The classes partition the columns, so beta = 0 writes all of a fresh dx.
                 let beta = if first { 0.0 } else { 1.0 };
                 for class in 0..k {
                     let at = &hear_mats[2 * mats[class] as usize + 1];
                     let cc = &cols[bounds[class] as usize..bounds[class + 1] as usize];
-                    gemm_cols(dx, 1.0, at, g, cc, beta);
+                    if class_weight_of(cc, offs, wts) == 0.0 {
+                        // Gradient-free columns give zeros: written when dx is fresh.
+                        if told {
+                            live.clear();
+                            live.extend(cc.iter().copied().filter(|&j| !quiet.1[j as usize]));
+                        } else {
+                            live_columns(g, cc, &mut live);
+                        }
+                        if first && live.len() < cc.len() {
+                            // `live` is a subsequence of `cc`: zero the columns it left out.
+                            let rows = dx.nrows();
+                            let o = dx.as_mut_slice();
+                            let mut at = 0;
+                            for &j in cc {
+                                if live.get(at) == Some(&j) {
+                                    at += 1;
+                                } else {
+                                    lstm_cell::zero(&mut o[j as usize * rows..][..rows]);
+                                }
+                            }
+                        }
+                        gemm_cols(dx, 1.0, at, g, &live, beta);
+                    } else {
+                        gemm_cols(dx, 1.0, at, g, cc, beta);
+                    }
                 }
                 let rows = dx.nrows();
                 let (p, o) = (prods.as_slice(), dx.as_mut_slice());
                 clique_spread(rows, (offs, snd, wts), p, false, None, &[], o);
             }
+            *sink.live_cols = live;
+            *sink.quiet = (u32::MAX, quiet.1);
             sink.hear_tmp[1] = prods;
             pass_through(sink, base, g);
             return;
@@ -2324,6 +2393,7 @@ fn backward_op(
                 }
             };
             // `get` lends one buffer at a time: the pre-activation's is moved out meanwhile.
+            let mut quiet = std::mem::take(&mut sink.quiet.1);
             let mut dp = sink.take(pre);
             // (No pre-activation gradient wanted but one for c_prev: a throwaway buffer, never
             // the case in training, where both come from parameters.)
@@ -2340,7 +2410,16 @@ fn backward_op(
                 None => (&mut no_dcp[..], false),
             };
             let cs = y.as_slice();
-            lstm_cell::cell_backward(d, gv, cv, cs, dcn, dhs, dps, first_dp, dcp, first_dcp);
+            quiet.resize(node.cols, false);
+            let q = &mut quiet[..];
+            lstm_cell::cell_backward(d, gv, cv, cs, dcn, dhs, dps, first_dp, dcp, first_dcp, q);
+            sink.quiet.1 = quiet;
+            // Only a fresh gradient is exactly what this sweep wrote.
+            sink.quiet.0 = if dp.is_some() && first_dp {
+                pre.index() as u32
+            } else {
+                u32::MAX
+            };
             if let Some((m, _)) = dp {
                 sink.restore(pre, m);
             }
