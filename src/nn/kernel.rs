@@ -744,9 +744,15 @@ mod avx512 {
         c: *mut f32,
         ldc: usize,
     ) {
+        // A few rows past a multiple of 16 over a long inner dimension (the LSTM's backward
+        // product, 50 = 48 + 2 rows over k = 200) would fill a fourth vector 2/16 full: those
+        // rows are formed as dot products along k instead, a fifth of the multiply-adds.
+        let tail = m % 16;
+        let dots = m > 16 && tail <= TAIL_ROWS && (64..=TAIL_K).contains(&k);
+        let main = if dots { m - tail } else { m };
         let mut i = 0;
-        while i < m {
-            let rows = (m - i).min(64);
+        while i < main {
+            let rows = (main - i).min(64);
             let (ap, cp) = (a.wrapping_add(i), c.wrapping_add(i));
             // SAFETY: rows i..i + rows are below m; the caller checked the bounds.
             unsafe {
@@ -758,6 +764,66 @@ mod avx512 {
                 }
             }
             i += 64;
+        }
+        if dots {
+            // SAFETY: rows main..m are below m and the listed columns are in bounds (checked
+            // by the caller); the gathered rows fit the buffer (k <= TAIL_K).
+            unsafe { tail_dots(main, tail, k, cols, a, lda, b, ldb, c, ldc, alpha, beta) }
+        }
+    }
+
+    const TAIL_ROWS: usize = 4;
+    const TAIL_K: usize = 512;
+
+    /// Rows `r0..r0 + tail` of C over the listed columns, each a dot product of A's row
+    /// (gathered once, contiguous) with B's column, 16 lanes along k.
+    #[inline(always)]
+    #[allow(clippy::too_many_arguments)]
+    unsafe fn tail_dots(
+        r0: usize,
+        tail: usize,
+        k: usize,
+        cols: &[u32],
+        a: *const f32,
+        lda: usize,
+        b: *const f32,
+        ldb: usize,
+        c: *mut f32,
+        ldc: usize,
+        alpha: f32,
+        beta: f32,
+    ) {
+        let mut rows = [[0f32; TAIL_K]; TAIL_ROWS];
+        // SAFETY (whole function): A's rows r0..r0 + tail over k columns, B's listed columns
+        // (k floats each) and C's rows r0..r0 + tail of the listed columns are in bounds.
+        unsafe {
+            for (r, row) in rows.iter_mut().enumerate().take(tail) {
+                for (p, x) in row.iter_mut().enumerate().take(k) {
+                    *x = *a.wrapping_add(r0 + r + p * lda);
+                }
+            }
+            let full = k / 16;
+            let rest: __mmask16 = ((1u32 << (k % 16)) - 1) as __mmask16;
+            for &j in cols {
+                let bp = b.wrapping_add(j as usize * ldb);
+                let cp = c.wrapping_add(r0 + j as usize * ldc);
+                for (r, row) in rows.iter().enumerate().take(tail) {
+                    let mut acc = _mm512_setzero_ps();
+                    for q in 0..full {
+                        let x = _mm512_loadu_ps(row.as_ptr().add(16 * q));
+                        let y = _mm512_loadu_ps(bp.wrapping_add(16 * q));
+                        acc = _mm512_fmadd_ps(x, y, acc);
+                    }
+                    if rest != 0 {
+                        let x = _mm512_maskz_loadu_ps(rest, row.as_ptr().add(16 * full));
+                        let y = _mm512_maskz_loadu_ps(rest, bp.wrapping_add(16 * full));
+                        acc = _mm512_fmadd_ps(x, y, acc);
+                    }
+                    let dot = alpha * _mm512_reduce_add_ps(acc);
+                    let out = cp.wrapping_add(r);
+                    *out = if beta != 0.0 { dot + beta * *out } else { dot };
+                }
+            }
         }
     }
 }
@@ -849,6 +915,11 @@ mod tests {
         for &(m, k, n) in &[
             (1, 1, 3),
             (50, 200, 40),
+            // Tail rows as dot products: 2, 4 and 1 rows past 16 or 48, k with and without a
+            // remainder of 16.
+            (52, 200, 11),
+            (17, 64, 9),
+            (50, 71, 5),
             (200, 50, 37),
             (33, 7, 29),
             (70, 3, 19),
