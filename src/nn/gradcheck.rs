@@ -484,6 +484,7 @@ fn grad_hear_linear_clique_and_local() {
             ("bw", 5, 1),
             ("bc", 5, 1),
             ("table", 5, 4),
+            ("table_b", 5, 1),
         ],
         21,
     );
@@ -505,8 +506,8 @@ fn grad_hear_linear_clique_and_local() {
         ("hear_linear local", &local),
     ] {
         check(name, p.clone(), |g| {
-            let v: Vec<Var> = (0..6).map(|i| g.param(ParamId(i))).collect();
-            let ex = g.embed_bag(v[5], None, &offsets, &idx);
+            let v: Vec<Var> = (0..7).map(|i| g.param(ParamId(i))).collect();
+            let ex = g.embed_bag(v[5], Some(v[6]), &offsets, &idx);
             g.hear_linear(v[0], v[1], v[2], Some(v[3]), Some(v[4]), ex, gr)
         });
     }
@@ -527,6 +528,7 @@ fn hear_linear_matches_the_two_product_form() {
             ("bc", 4 * d, 1),
             ("table", 4 * d, 5),
             ("head", 2, d),
+            ("table_b", 4 * d, 1),
         ],
         5,
     );
@@ -535,14 +537,14 @@ fn hear_linear_matches_the_two_product_form() {
     let run = |fused: bool, defer: bool| {
         let mut tape = Tape::new();
         let mut g = tape.graph(&p);
-        let v: Vec<Var> = (0..6).map(|i| g.param(ParamId(i))).collect();
+        let v: Vec<Var> = (0..7).map(|i| g.param(ParamId(i))).collect();
         let (mut h, mut c) = (g.constant(d, n, 0.1), g.constant(d, n, 0.1));
         let (mut marks, mut losses, mut values) = (Vec::new(), Vec::new(), Vec::new());
         for t in 0..6u32 {
             marks.push(g.mark());
             let offsets: Vec<u32> = (0..=n as u32).collect();
             let idx: Vec<u32> = (0..n as u32).map(|j| (j + t) % 5).collect();
-            let ex = g.embed_bag(v[4], None, &offsets, &idx);
+            let ex = g.embed_bag(v[4], Some(v[6]), &offsets, &idx);
             let pre = if fused {
                 g.hear_linear(h, v[0], v[1], Some(v[2]), Some(v[3]), ex, &graph)
             } else {

@@ -403,6 +403,9 @@ pub struct Tape {
     /// backward found (`quiet.0` = that node, or u32::MAX): its `hear_linear` reads this
     /// instead of scanning the gradient.
     quiet: (u32, Vec<bool>),
+    /// The row sums of a gradient `hear_linear` handed whole to its base (`sums.0` = the base,
+    /// or u32::MAX): the base's own bias takes them instead of summing the same 4d x N again.
+    sums: (u32, Vec<f32>),
 }
 
 impl Tape {
@@ -493,6 +496,9 @@ struct Sink<'s> {
     hear_tmp: &'s mut [Mat; 5],
     live_cols: &'s mut Vec<u32>,
     quiet: &'s mut (u32, Vec<bool>),
+    sums: &'s mut (u32, Vec<f32>),
+    /// Operand slots reading each node (`Tape::uses`).
+    uses: &'s [u32],
 }
 
 impl Sink<'_> {
@@ -548,6 +554,11 @@ impl Sink<'_> {
             Op::Param(p) => self.pgrads[p.0] = m,
             _ => self.grads[v.index()] = m,
         }
+    }
+
+    /// Whether `v` is a parameter (its gradient is an accumulator, never a node buffer).
+    fn is_param(&self, v: Var) -> bool {
+        matches!(self.nodes[v.index()].op, Op::Param(_))
     }
 
     /// Whether `v` takes a gradient that nothing has written yet (a node, not a parameter).
@@ -1800,12 +1811,29 @@ impl<'a> Graph<'a> {
                         Op::HearLinear {
                             x,
                             c,
+                            bw,
+                            bc,
                             offsets,
                             senders,
                             weights,
                             classes,
                             ..
                         } => {
+                            // Parameter biases were left to this flush (see the backward).
+                            let biases = [bw, bc].into_iter().flatten();
+                            let deferred_b = |b: Var| matches!(t.nodes[b.index()].op, Op::Param(_));
+                            if biases.clone().all(deferred_b) {
+                                t.tmp_f32.clear();
+                                t.tmp_f32.resize(node.rows, 0.0);
+                                row_sums_add(node.rows, acc.as_slice(), &mut t.tmp_f32);
+                                for b in biases.filter(|b| t.nodes[b.index()].needs_grad) {
+                                    let Op::Param(pb) = t.nodes[b.index()].op else {
+                                        unreachable!("checked above")
+                                    };
+                                    let db = t.param_grads[pb.0].as_mut_slice();
+                                    db.iter_mut().zip(&t.tmp_f32).for_each(|(o, &v)| *o += v);
+                                }
+                            }
                             let xv = val(&t.nodes, &t.values, self.params, x);
                             let graph = csr(&t.u32s, &t.f32s, [offsets, senders, weights]);
                             let lay = &t.u32s[classes.range()];
@@ -1824,8 +1852,16 @@ impl<'a> Graph<'a> {
                             add_transposed(&mut t.param_grads[p], dwt, false);
                             add_transposed(&mut t.param_grads[pc.0], dct, false);
                         }
-                        Op::EmbedBag { offsets, idx, .. } => {
+                        Op::EmbedBag {
+                            offsets, idx, bias, ..
+                        } => {
                             let d = node.rows;
+                            if let Some(b) = bias
+                                && let Op::Param(pb) = t.nodes[b.index()].op
+                                && t.nodes[b.index()].needs_grad
+                            {
+                                row_sums_add(d, acc.as_slice(), t.param_grads[pb.0].as_mut_slice());
+                            }
                             let (offs, ids) = (&t.u32s[offsets.range()], &t.u32s[idx.range()]);
                             kernel::embed_scatter(
                                 d,
@@ -1862,6 +1898,7 @@ impl<'a> Graph<'a> {
         let t = &mut *self.tape;
         t.grad_init.iter_mut().for_each(|b| *b = false);
         t.quiet.0 = u32::MAX;
+        t.sums.0 = u32::MAX;
         let Some(top) = seeds.iter().map(|s| s.index()).max() else {
             return;
         };
@@ -1949,6 +1986,8 @@ impl<'a> Graph<'a> {
                 hear_tmp: &mut t.hear_tmp,
                 live_cols: &mut t.live_cols,
                 quiet: &mut t.quiet,
+                sums: &mut t.sums,
+                uses: &t.uses,
             };
             let (y, values) = (&t.values[i], &t.values[..]);
             let (u, f, vars) = (&t.u32s[..], &t.f32s[..], &t.vars[..]);
@@ -2141,11 +2180,15 @@ fn backward_op(
             weights,
             classes,
         } => {
-            // Both biases take the row sums of g: formed once.
+            // Both biases take the row sums of g: formed once, or at the flush from the summed
+            // passes when they are parameters and the weights are deferred.
             tmp.clear();
             tmp.resize(node.rows, 0.0);
-            row_sums_add(node.rows, g.as_slice(), tmp);
-            for b in [bw, bc].into_iter().flatten() {
+            let defer_b = sink.defer_w && [bw, bc].into_iter().flatten().all(|b| sink.is_param(b));
+            if !defer_b {
+                row_sums_add(node.rows, g.as_slice(), tmp);
+            }
+            for b in [bw, bc].into_iter().flatten().filter(|_| !defer_b) {
                 if let Some((db, first)) = sink.get(b) {
                     let db = db.as_mut_slice();
                     if first {
@@ -2218,6 +2261,16 @@ fn backward_op(
             *sink.live_cols = live;
             *sink.quiet = (u32::MAX, quiet.1);
             sink.hear_tmp[1] = prods;
+            // A fresh base of the same shape, read by this node alone, is handed g itself and
+            // nothing else: its bias gradient is these row sums.
+            sink.sums.0 = u32::MAX;
+            let (bi, rows) = (base.index(), node.rows);
+            if !defer_b && sink.is_fresh(base) && sink.uses[bi] == 1 && sink.nodes[bi].rows == rows
+            {
+                sink.sums.1.clear();
+                sink.sums.1.extend_from_slice(tmp);
+                sink.sums.0 = base.index() as u32;
+            }
             pass_through(sink, base, g);
             return;
         }
@@ -2241,11 +2294,25 @@ fn backward_op(
                 let (offs, ids) = (&u32s[offsets.range()], &u32s[idx.range()]);
                 kernel::embed_scatter(d, offs, ids, gs, dt.as_mut_slice());
             }
-            if let Some(b) = bias
+            let told = sink.sums.0 as usize == sink.self_index;
+            let sums = std::mem::take(&mut sink.sums.1);
+            // A parameter bias of a deferred table is formed at the flush.
+            let defer_b = sink.defer_w && bias.is_some_and(|b| sink.is_param(b));
+            if let Some(b) = bias.filter(|_| !defer_b)
                 && let Some((db, first)) = sink.get(b)
             {
-                row_sums_into(g, db, first);
+                if told {
+                    let db = db.as_mut_slice();
+                    if first {
+                        db.copy_from_slice(&sums);
+                    } else {
+                        db.iter_mut().zip(&sums).for_each(|(o, &x)| *o += x);
+                    }
+                } else {
+                    row_sums_into(g, db, first);
+                }
             }
+            sink.sums.1 = sums;
         }
         Op::AddBias { .. }
         | Op::Add(..)
