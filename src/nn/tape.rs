@@ -1693,13 +1693,20 @@ impl<'a> Graph<'a> {
         let (v, mut out) = self.push(op, r, idx.len(), ng);
         let (nodes, values, params) = self.vals();
         let xv = val(nodes, values, params, x).as_slice();
-        for (o, &i) in out
-            .as_mut_slice()
-            .chunks_exact_mut(r.max(1))
-            .zip(&self.tape.u32s[span.range()])
-        {
-            let i = i as usize;
-            o.copy_from_slice(&xv[i * r..(i + 1) * r]);
+        // One copy per run of consecutive source columns: the carried LSTM state keeps its
+        // order from step to step but for arrivals, and a copy per 50-float column was mostly
+        // the call.
+        let ids = &self.tape.u32s[span.range()];
+        let o = out.as_mut_slice();
+        let mut c = 0;
+        while c < ids.len() {
+            let i = ids[c] as usize;
+            let mut run = 1;
+            while c + run < ids.len() && ids[c + run] as usize == i + run {
+                run += 1;
+            }
+            o[c * r..(c + run) * r].copy_from_slice(&xv[i * r..(i + run) * r]);
+            c += run;
         }
         self.finish(v, out)
     }
