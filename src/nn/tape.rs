@@ -1797,6 +1797,7 @@ impl<'a> Graph<'a> {
     /// clear them.
     pub fn flush_param_grads(&mut self) {
         let t = &mut *self.tape;
+        t.sums.0 = u32::MAX;
         let nodes = std::mem::take(&mut t.deferred_nodes);
         for &i in &nodes {
             let i = i as usize;
@@ -1840,6 +1841,13 @@ impl<'a> Graph<'a> {
                                     let db = t.param_grads[pb.0].as_mut_slice();
                                     db.iter_mut().zip(&t.tmp_f32).for_each(|(o, &v)| *o += v);
                                 }
+                                // These are the sums of the base's own deferred sum when we
+                                // rode on it: its bias takes them at its flush.
+                                if j != i {
+                                    t.sums.1.clear();
+                                    t.sums.1.extend_from_slice(&t.tmp_f32);
+                                    t.sums.0 = j as u32;
+                                }
                             }
                             let xv = val(&t.nodes, &t.values, self.params, x);
                             let graph = csr(&t.u32s, &t.f32s, [offsets, senders, weights]);
@@ -1867,7 +1875,12 @@ impl<'a> Graph<'a> {
                                 && let Op::Param(pb) = t.nodes[b.index()].op
                                 && t.nodes[b.index()].needs_grad
                             {
-                                row_sums_add(d, acc.as_slice(), t.param_grads[pb.0].as_mut_slice());
+                                let db = t.param_grads[pb.0].as_mut_slice();
+                                if t.sums.0 as usize == j {
+                                    db.iter_mut().zip(&t.sums.1).for_each(|(o, &v)| *o += v);
+                                } else {
+                                    row_sums_add(d, acc.as_slice(), db);
+                                }
                             }
                             let (offs, ids) = (&t.u32s[offsets.range()], &t.u32s[idx.range()]);
                             kernel::embed_scatter(
