@@ -589,6 +589,104 @@ fn hear_linear_matches_the_two_product_form() {
     }
 }
 
+/// `backward_passes` (every truncated-BPTT pass in one sweep down the tape, each with its own
+/// gradients) against the same passes run one after another by `backward_from`: the same
+/// parameter gradients, bit for bit with deferred weights (as truncated BPTT runs), up to
+/// rounding without (immediate sums are reordered), over windows where up to
+/// four passes overlap, and again on a reused tape (its pooled gradient buffers hold the last
+/// update's gradients, which unit tests poison on first write anyway).
+#[test]
+fn backward_passes_equal_one_pass_after_another() {
+    let d = 3;
+    let p = rand_params(
+        &[
+            ("w", 4 * d, d),
+            ("c", 4 * d, d),
+            ("bw", 4 * d, 1),
+            ("bc", 4 * d, 1),
+            ("table", 4 * d, 5),
+            ("head", 2, d),
+            ("table_b", 4 * d, 1),
+        ],
+        12,
+    );
+    let graph = mixed_broadcast();
+    let n = 11;
+    let steps = 9usize;
+    let run = |tape: &mut Tape, sweep: bool, defer: bool, chunk: usize, window: usize| {
+        tape.zero_param_grads();
+        let mut g = tape.graph(&p);
+        let v: Vec<Var> = (0..7).map(|i| g.param(ParamId(i))).collect();
+        let (mut h, mut c) = (g.constant(d, n, 0.1), g.constant(d, n, 0.1));
+        let (mut marks, mut losses) = (Vec::new(), Vec::new());
+        for t in 0..steps as u32 {
+            marks.push(g.mark());
+            let offsets: Vec<u32> = (0..=n as u32).collect();
+            let idx: Vec<u32> = (0..n as u32).map(|j| (j + t) % 5).collect();
+            let ex = g.embed_bag(v[4], Some(v[6]), &offsets, &idx);
+            let pre = g.hear_linear(h, v[0], v[1], Some(v[2]), Some(v[3]), ex, &graph);
+            (h, c) = g.lstm(pre, c);
+            let y = g.linear(h, v[5], None);
+            // The dead column 2 loses its loss from step 3 on, the lone column 8 has none
+            // before step 5: overlapping passes then disagree on which columns are quiet, both
+            // ways round.
+            let quiet = |j: usize| (j == 2 && t >= 3) || (j == 8 && t < 5);
+            let mask = g.input(&Mat::from_fn(2, n, |_, j| if quiet(j) { 0.0 } else { 1.0 }));
+            let y = g.mul(y, mask);
+            losses.push(reduce(&mut g, y));
+        }
+        g.set_defer_param_grads(defer);
+        let mut passes = Vec::new();
+        let mut end = steps;
+        while end > 0 {
+            let start = end.saturating_sub(chunk);
+            passes.push((start..end, marks[end.saturating_sub(window + 1)]));
+            end = start;
+        }
+        if sweep {
+            g.backward_passes(&losses, &passes);
+        } else {
+            for (r, lowest) in &passes {
+                g.backward_from(&losses[r.clone()], *lowest);
+            }
+        }
+        g.flush_param_grads();
+        g.set_defer_param_grads(false);
+        tape.param_grads().to_vec()
+    };
+    let bits = |m: &[Mat]| -> Vec<u32> {
+        m.iter()
+            .flat_map(|x| x.iter().map(|v| v.to_bits()))
+            .collect()
+    };
+    for (chunk, window) in [(2, 3), (1, 3), (3, 4)] {
+        for defer in [false, true] {
+            let want = run(&mut Tape::new(), false, defer, chunk, window);
+            assert!(want.iter().all(|x| x.amax() > 0.0));
+            let mut reused = Tape::new();
+            for round in 0..2 {
+                let got = run(&mut reused, true, defer, chunk, window);
+                if defer {
+                    assert_eq!(
+                        bits(&want),
+                        bits(&got),
+                        "chunk {chunk} window {window} round {round}"
+                    );
+                } else {
+                    // Immediate weight gradients are summed node by node, so interleaving the
+                    // passes reorders those sums: equal up to rounding.
+                    for (a, b) in want.iter().zip(&got) {
+                        assert!(
+                            (a - b).amax() <= 1e-5 * (1.0 + a.amax()),
+                            "chunk {chunk} window {window} round {round}: {a} vs {b}"
+                        );
+                    }
+                }
+            }
+        }
+    }
+}
+
 /// Finite differences through an LSTM recurrence over `hear_linear` where some columns get no
 /// gradient at the later steps (a dead and a lone column whose losses stop, as a parked slot's
 /// do): the cell's backward and the weight-0 class skip those columns, and must give exactly

@@ -406,11 +406,110 @@ pub struct Tape {
     /// The row sums of a gradient `hear_linear` handed whole to its base (`sums.0` = the base,
     /// or u32::MAX): the base's own bias takes them instead of summing the same 4d x N again.
     sums: (u32, Vec<f32>),
+    /// The node gradients and side channels of the other passes of a
+    /// [`Graph::backward_passes`] sweep, swapped in while their pass runs.
+    lanes: Vec<Lane>,
+    lane_tops: Vec<Option<usize>>,
+    /// Node-gradient buffers no pass holds: a node's gradient is dropped here once its backward
+    /// ran, and the next gradient to be written takes the most recent one that fits (see
+    /// [`Spare`]).
+    spare: Spare,
+}
+
+/// A pool of released gradient buffers, most recently released last. Why: a backward pass
+/// writes each node's gradient once and reads it once, one node later or a few; taking the
+/// buffer just read (still in cache) for the next gradient, instead of the node's own buffer
+/// last touched a whole pass ago, turns cold writes into warm ones, and the pool holds only
+/// the gradients in flight rather than one per node of the tape. Small gradients (a loss, a
+/// log-probability row) stay with their node: they gain nothing, and mixing them in would
+/// make the search miss.
+#[derive(Default)]
+struct Spare(std::collections::VecDeque<Mat>);
+
+impl Spare {
+    /// Gradients of fewer elements keep their node's buffer.
+    const MIN: usize = 1024;
+    /// Most buffers kept (far more than are ever in flight); beyond, the coldest is freed.
+    const CAP: usize = 1024;
+
+    fn capacity(m: &Mat) -> usize {
+        m.as_slice().len().max(m.data.as_vec().capacity())
+    }
+
+    /// Whether a gradient of `len` elements goes through the pool.
+    fn pooled(len: usize) -> bool {
+        len >= Self::MIN
+    }
+
+    /// A buffer for `need` elements: the most recently released whose capacity covers `need`
+    /// without being more than twice it (nothing grows, and a large buffer is not spent on a
+    /// small gradient).
+    fn take(&mut self, need: usize) -> Option<Mat> {
+        let k = self.0.iter().rposition(|m| {
+            let c = Self::capacity(m);
+            c >= need && c <= 2 * need + 64
+        })?;
+        self.0.remove(k)
+    }
+
+    /// Release a buffer just read (warm: taken first).
+    fn put_warm(&mut self, m: Mat) {
+        if self.0.len() >= Self::CAP {
+            self.0.pop_front();
+        }
+        self.0.push_back(m);
+    }
+
+    /// Release a buffer not touched for a while (cold: taken last).
+    fn put_cold(&mut self, m: Mat) {
+        if Self::capacity(&m) > 0 && self.0.len() < Self::CAP {
+            self.0.push_front(m);
+        }
+    }
+
+    /// Give `slot` a buffer of at least `need` elements for a gradient about to be written:
+    /// a warm one from the pool if one fits (the slot's old buffer goes to the cold end).
+    fn refill(&mut self, slot: &mut Mat, need: usize) {
+        if Self::pooled(need)
+            && let Some(m) = self.take(need)
+        {
+            let old = std::mem::replace(slot, m);
+            self.put_cold(old);
+        }
+    }
+
+    /// Hand a node's gradient back after its last read: into the pool when it is large, else
+    /// back to its node's slot.
+    fn release(&mut self, slot: &mut Mat, g: Mat) {
+        if Self::pooled(g.len()) {
+            self.put_warm(g);
+        } else {
+            *slot = g;
+        }
+    }
+}
+
+/// One pass's own state in a multi-pass sweep: what [`Tape`] holds for the running pass.
+#[derive(Default)]
+struct Lane {
+    grads: Vec<Mat>,
+    grad_init: Vec<bool>,
+    quiet: (u32, Vec<bool>),
+    sums: (u32, Vec<f32>),
 }
 
 impl Tape {
     pub fn new() -> Self {
         Self::default()
+    }
+
+    /// Exchange the running pass's state with lane `k`'s (a swap of vector headers).
+    fn swap_lane(&mut self, k: usize) {
+        let l = &mut self.lanes[k];
+        std::mem::swap(&mut self.grads, &mut l.grads);
+        std::mem::swap(&mut self.grad_init, &mut l.grad_init);
+        std::mem::swap(&mut self.quiet, &mut l.quiet);
+        std::mem::swap(&mut self.sums, &mut l.sums);
     }
 
     /// Start a new forward pass over `params`. Parameter gradients are kept (they accumulate over
@@ -499,6 +598,7 @@ struct Sink<'s> {
     sums: &'s mut (u32, Vec<f32>),
     /// Operand slots reading each node (`Tape::uses`).
     uses: &'s [u32],
+    spare: &'s mut Spare,
 }
 
 impl Sink<'_> {
@@ -513,6 +613,7 @@ impl Sink<'_> {
         let i = v.index();
         let first = !self.init[i];
         if first {
+            self.spare.refill(&mut self.grads[i], n.rows * n.cols);
             reshape(&mut self.grads[i], n.rows, n.cols, false);
             self.init[i] = true;
             // Unit tests poison a buffer handed out to be written: an element an op forgets
@@ -1915,15 +2016,71 @@ impl<'a> Graph<'a> {
     /// with index >= `lowest`: gradients stop at that mark. Truncated BPTT (notes 4.3) calls this
     /// once per chunk with the chunk's losses and the window's first node.
     pub fn backward_from(&mut self, seeds: &[Var], lowest: usize) {
+        let Some(top) = self.seed_pass(seeds) else {
+            return;
+        };
+        for i in (lowest..=top).rev() {
+            self.visit(i, lowest);
+        }
+    }
+
+    /// Several backward passes at once, each from its seeds (`seeds[range]`) down to its own
+    /// lowest node, with its own node gradients ("lanes"): the same result as calling
+    /// [`Self::backward_from`] once per pass in the given order, but the sweep goes down the
+    /// tape once and, at each node, runs that node's backward for every pass that covers it
+    /// before moving on. Why: truncated BPTT (notes 4.3) crosses each step 2-3 times, and a
+    /// step's activations (the LSTM's gates, 4d x N) are several megabytes, so pass after pass
+    /// they came back from memory; here the second and third passes read them while they are
+    /// still in cache. Exact: each node sees the passes in the given order, and a node's
+    /// backward reads only its own lane's gradients and the deferred sums it shares with the
+    /// passes before it, which it would have seen in that state anyway.
+    pub fn backward_passes(&mut self, seeds: &[Var], passes: &[(std::ops::Range<usize>, usize)]) {
         let t = &mut *self.tape;
+        if t.lanes.len() < passes.len() {
+            t.lanes.resize_with(passes.len(), Lane::default);
+        }
+        let mut tops = std::mem::take(&mut t.lane_tops);
+        tops.clear();
+        for (k, (range, _)) in passes.iter().enumerate() {
+            self.tape.swap_lane(k);
+            tops.push(self.seed_pass(&seeds[range.clone()]));
+            self.tape.swap_lane(k);
+        }
+        let hi = tops.iter().flatten().copied().max();
+        let lo = passes.iter().map(|p| p.1).min();
+        if let (Some(hi), Some(lo)) = (hi, lo) {
+            for i in (lo..=hi).rev() {
+                for (k, (_, lowest)) in passes.iter().enumerate() {
+                    match tops[k] {
+                        Some(top) if *lowest <= i && i <= top => {
+                            self.tape.swap_lane(k);
+                            self.visit(i, *lowest);
+                            self.tape.swap_lane(k);
+                        }
+                        _ => {}
+                    }
+                }
+            }
+        }
+        self.tape.lane_tops = tops;
+    }
+
+    /// Start a backward pass: clear the node gradients' flags and the ops' side channels, and
+    /// seed each of `seeds` with gradient 1. Returns the highest seed.
+    fn seed_pass(&mut self, seeds: &[Var]) -> Option<usize> {
+        let t = &mut *self.tape;
+        let n = t.values.len();
+        t.grads.resize_with(n, || Mat::zeros(0, 0));
+        t.grad_init.resize(n, false);
         t.grad_init.iter_mut().for_each(|b| *b = false);
         t.quiet.0 = u32::MAX;
         t.sums.0 = u32::MAX;
-        let Some(top) = seeds.iter().map(|s| s.index()).max() else {
-            return;
-        };
+        let top = seeds.iter().map(|s| s.index()).max()?;
         for &s in seeds {
             let n = t.nodes[s.index()];
+            if !t.grad_init[s.index()] {
+                t.spare.refill(&mut t.grads[s.index()], n.rows * n.cols);
+            }
             reshape(&mut t.grads[s.index()], n.rows, n.cols, false);
             if t.grad_init[s.index()] {
                 t.grads[s.index()].add_scalar_mut(1.0);
@@ -1932,102 +2089,114 @@ impl<'a> Graph<'a> {
                 t.grad_init[s.index()] = true;
             }
         }
-        for i in (lowest..=top).rev() {
-            let node = t.nodes[i];
-            // An LSTM hidden state's gradient waits for its cell, one node down, which takes
-            // the whole step's backward in one sweep (and runs when either got a gradient).
-            let h_waits = lstm_partner(&t.nodes, i + 1) == Some(i) && t.grad_init[i + 1];
-            if !(t.grad_init[i] || h_waits) || !node.needs_grad {
-                continue;
+        Some(top)
+    }
+
+    /// Node `i`'s backward in the current pass, whose gradients stop at node `lowest`.
+    fn visit(&mut self, i: usize, lowest: usize) {
+        let t = &mut *self.tape;
+        let node = t.nodes[i];
+        // An LSTM hidden state's gradient waits for its cell, one node down, which takes
+        // the whole step's backward in one sweep (and runs when either got a gradient).
+        let h_waits = lstm_partner(&t.nodes, i + 1) == Some(i) && t.grad_init[i + 1];
+        if !(t.grad_init[i] || h_waits) || !node.needs_grad {
+            return;
+        }
+        if let Op::Param(_) | Op::Input = node.op {
+            return;
+        }
+        if lstm_partner(&t.nodes, i).is_some() {
+            return;
+        }
+        let mut g = std::mem::take(&mut t.grads[i]);
+        let defer_w = t.defer && defer_target(&t.nodes, node).is_some();
+        let mut take_g = false;
+        if defer_w {
+            if t.deferred.len() <= i {
+                t.deferred.resize_with(i + 1, || Mat::zeros(0, 0));
+                t.deferred_init.resize(i + 1, false);
+                t.rides.resize(i + 1, false);
             }
-            if let Op::Param(_) | Op::Input = node.op {
-                continue;
-            }
-            if lstm_partner(&t.nodes, i).is_some() {
-                continue;
-            }
-            let mut g = std::mem::take(&mut t.grads[i]);
-            let defer_w = t.defer && defer_target(&t.nodes, node).is_some();
-            let mut take_g = false;
-            if defer_w {
-                if t.deferred.len() <= i {
-                    t.deferred.resize_with(i + 1, || Mat::zeros(0, 0));
-                    t.deferred_init.resize(i + 1, false);
-                    t.rides.resize(i + 1, false);
+            // A base read by this node alone, visited by this pass and not yet written,
+            // is handed `g` whole (`pass_through`), so its deferred sum gains exactly what
+            // ours would: ride on it.
+            let rides = match node.op {
+                Op::Linear { base: Some(b), .. } | Op::HearLinear { base: b, .. } => {
+                    let bi = b.index();
+                    bi >= lowest
+                        && t.uses[bi] == 1
+                        && !t.grad_init[bi]
+                        && defer_target(&t.nodes, t.nodes[bi]).is_some()
                 }
-                // A base read by this node alone, visited by this pass and not yet written,
-                // is handed `g` whole (`pass_through`), so its deferred sum gains exactly what
-                // ours would: ride on it.
-                let rides = match node.op {
-                    Op::Linear { base: Some(b), .. } | Op::HearLinear { base: b, .. } => {
-                        let bi = b.index();
-                        bi >= lowest
-                            && t.uses[bi] == 1
-                            && !t.grad_init[bi]
-                            && defer_target(&t.nodes, t.nodes[bi]).is_some()
-                    }
-                    _ => false,
-                };
-                let acc = &mut t.deferred[i];
-                if rides {
-                    if !t.rides[i] && !t.deferred_init[i] {
-                        t.deferred_nodes.push(i as u32);
-                    }
-                    t.rides[i] = true;
-                } else if t.deferred_init[i] {
-                    kernel::zip3(
-                        acc.as_mut_slice(),
-                        g.as_slice(),
-                        g.as_slice(),
-                        |o, gg, _| o + gg,
-                    );
-                } else {
-                    // An embedding bag's backward leaves g intact (it only reads it), so its
-                    // first sum takes the buffer itself afterwards instead of a copy.
-                    if !matches!(node.op, Op::EmbedBag { .. }) {
-                        reshape(acc, node.rows, node.cols, false);
-                        acc.as_mut_slice().copy_from_slice(g.as_slice());
-                    }
-                    if !t.rides[i] {
-                        t.deferred_nodes.push(i as u32);
-                    }
-                    t.deferred_init[i] = true;
-                    take_g = matches!(node.op, Op::EmbedBag { .. });
-                }
-            }
-            let mut sink = Sink {
-                nodes: &t.nodes,
-                grads: &mut t.grads,
-                init: &mut t.grad_init,
-                pgrads: &mut t.param_grads,
-                defer_w,
-                self_index: i,
-                hear_mats: &t.hear_mats,
-                hear_tmp: &mut t.hear_tmp,
-                live_cols: &mut t.live_cols,
-                quiet: &mut t.quiet,
-                sums: &mut t.sums,
-                uses: &t.uses,
+                _ => false,
             };
-            let (y, values) = (&t.values[i], &t.values[..]);
-            let (u, f, vars) = (&t.u32s[..], &t.f32s[..], &t.vars[..]);
-            let tmp = &mut t.tmp_f32;
-            backward_op_fast(
-                node,
-                &mut g,
-                y,
-                values,
-                self.params,
-                u,
-                f,
-                vars,
-                &mut sink,
-                tmp,
-            );
-            if take_g {
-                std::mem::swap(&mut t.deferred[i], &mut g);
+            let acc = &mut t.deferred[i];
+            if rides {
+                if !t.rides[i] && !t.deferred_init[i] {
+                    t.deferred_nodes.push(i as u32);
+                }
+                t.rides[i] = true;
+            } else if t.deferred_init[i] {
+                kernel::zip3(
+                    acc.as_mut_slice(),
+                    g.as_slice(),
+                    g.as_slice(),
+                    |o, gg, _| o + gg,
+                );
+            } else {
+                // An embedding bag's backward leaves g intact (it only reads it), so its
+                // first sum takes the buffer itself afterwards instead of a copy.
+                if !matches!(node.op, Op::EmbedBag { .. }) {
+                    reshape(acc, node.rows, node.cols, false);
+                    acc.as_mut_slice().copy_from_slice(g.as_slice());
+                }
+                if !t.rides[i] {
+                    t.deferred_nodes.push(i as u32);
+                }
+                t.deferred_init[i] = true;
+                take_g = matches!(node.op, Op::EmbedBag { .. });
             }
-            t.grads[i] = g;
+        }
+        let mut sink = Sink {
+            nodes: &t.nodes,
+            grads: &mut t.grads,
+            init: &mut t.grad_init,
+            pgrads: &mut t.param_grads,
+            defer_w,
+            self_index: i,
+            hear_mats: &t.hear_mats,
+            hear_tmp: &mut t.hear_tmp,
+            live_cols: &mut t.live_cols,
+            quiet: &mut t.quiet,
+            sums: &mut t.sums,
+            uses: &t.uses,
+            spare: &mut t.spare,
+        };
+        let (y, values) = (&t.values[i], &t.values[..]);
+        let (u, f, vars) = (&t.u32s[..], &t.f32s[..], &t.vars[..]);
+        let tmp = &mut t.tmp_f32;
+        backward_op_fast(
+            node,
+            &mut g,
+            y,
+            values,
+            self.params,
+            u,
+            f,
+            vars,
+            &mut sink,
+            tmp,
+        );
+        if take_g {
+            std::mem::swap(&mut t.deferred[i], &mut g);
+        }
+        // Node i's gradient has been read for the last time in this pass (every reader of a
+        // node comes after it on the tape), and so has its LSTM hidden partner's: both buffers
+        // go back to the pool while they are warm.
+        t.spare.release(&mut t.grads[i], g);
+        if lstm_partner(&t.nodes, i + 1) == Some(i) {
+            let h = std::mem::take(&mut t.grads[i + 1]);
+            t.spare.release(&mut t.grads[i + 1], h);
         }
     }
 }

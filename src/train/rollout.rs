@@ -149,6 +149,8 @@ pub struct Shard {
     loss_nodes: Vec<Var>,
     loss_ranges: Vec<(usize, usize)>,
     seeds: Vec<Var>,
+    /// Truncated BPTT's passes: each chunk's range of `seeds` and the lowest node it reaches.
+    passes: Vec<(std::ops::Range<usize>, usize)>,
     /// Forced actions (step, episode, slot, head-0 action) applied after sampling: "take the
     /// wheel". Sampling still draws as usual, so everything else in the episode stays the same
     /// as without the override up to that step.
@@ -196,6 +198,7 @@ impl Shard {
             loss_nodes: Vec::new(),
             loss_ranges: Vec::new(),
             seeds: Vec::new(),
+            passes: Vec::new(),
             overrides: Vec::new(),
             share_pristine: true,
             shared: SharedColumns::default(),
@@ -606,19 +609,24 @@ impl Shard {
                 // most `window` steps before its end (notes 4.3).
                 // The windows overlap, so each parameter product is formed once from the summed
                 // gradients of all windows instead of once per window (exact by linearity).
+                // All chunks' passes run in one sweep down the tape (`backward_passes`), the
+                // same as one pass after another, latest chunk first.
                 g.set_defer_param_grads(true);
+                self.seeds.clear();
+                self.passes.clear();
                 let mut end = steps_run;
                 while end > 0 {
                     let start = end.saturating_sub(chunk);
-                    self.seeds.clear();
+                    let first = self.seeds.len();
                     for t in start..end {
                         let (a, b) = self.loss_ranges[t];
                         self.seeds.extend_from_slice(&self.loss_nodes[a..b]);
                     }
                     let lowest = self.recs[window_floor(end, window)].mark;
-                    g.backward_from(&self.seeds, lowest);
+                    self.passes.push((first..self.seeds.len(), lowest));
                     end = start;
                 }
+                g.backward_passes(&self.seeds, &self.passes);
                 g.flush_param_grads();
                 g.set_defer_param_grads(false);
             }
