@@ -13,44 +13,42 @@ fn put<const FIRST: bool>(o: &mut f32, v: f32) {
 }
 
 wide_fn! {
-    /// Gate activations: sigmoid on the first three blocks, tanh on the candidate.
-    pub fn gates_forward(d: usize, pre: &[f32], out: &mut [f32]) {
-        let r = 4 * d;
-        for (o, p) in out.chunks_exact_mut(r.max(1)).zip(pre.chunks_exact(r.max(1))) {
-            let (os, og) = o.split_at_mut(3 * d);
-            let (ps, pg) = p.split_at(3 * d);
-            for (o, &x) in os.iter_mut().zip(ps) {
-                *o = fast_sigmoid(x);
+    /// The LSTM step's forward in one sweep (notes 3.1): per column, the gate activations
+    /// (sigmoid on the forget, input and output blocks, tanh on the candidate), then
+    /// c = f * c_prev + i * g and h = tanh(c) * o while the column's gates are still in L1.
+    /// The same operations as three loops over the whole block would do (bit-identical), but
+    /// the 4d x N gates are written once and not read back twice.
+    pub fn step_forward(
+        d: usize,
+        pre: &[f32],
+        c_prev: &[f32],
+        gates: &mut [f32],
+        c: &mut [f32],
+        h: &mut [f32],
+    ) {
+        let (r, dd) = ((4 * d).max(1), d.max(1));
+        let cols = pre
+            .chunks_exact(r)
+            .zip(gates.chunks_exact_mut(r))
+            .zip(c_prev.chunks_exact(dd))
+            .zip(c.chunks_exact_mut(dd))
+            .zip(h.chunks_exact_mut(dd));
+        for ((((p, gc), cp), cc), hc) in cols {
+            {
+                let (os, og) = gc.split_at_mut(3 * d);
+                let (ps, pg) = p.split_at(3 * d);
+                for (o, &x) in os.iter_mut().zip(ps) {
+                    *o = fast_sigmoid(x);
+                }
+                for (o, &x) in og.iter_mut().zip(pg) {
+                    *o = fast_tanh(x);
+                }
             }
-            for (o, &x) in og.iter_mut().zip(pg) {
-                *o = fast_tanh(x);
-            }
-        }
-    }
-}
-
-wide_fn! {
-    /// c = f * c_prev + i * g.
-    pub fn cell_forward(d: usize, gates: &[f32], c_prev: &[f32], c: &mut [f32]) {
-        let (r, dd) = (4 * d, d.max(1));
-        let it = gates.chunks_exact(r.max(1)).zip(c_prev.chunks_exact(dd));
-        for ((gc, cp), cc) in it.zip(c.chunks_exact_mut(dd)) {
-            let (f, i, g) = (&gc[..d], &gc[d..2 * d], &gc[3 * d..4 * d]);
-            let (cp, cc) = (&cp[..d], &mut cc[..d]);
+            let (f, i, o, g) = (&gc[..d], &gc[d..2 * d], &gc[2 * d..3 * d], &gc[3 * d..4 * d]);
+            let (cp, cc, hc) = (&cp[..d], &mut cc[..d], &mut hc[..d]);
             for k in 0..d {
                 cc[k] = f[k] * cp[k] + i[k] * g[k];
             }
-        }
-    }
-}
-
-wide_fn! {
-    /// h = tanh(c) * o.
-    pub fn hidden_forward(d: usize, gates: &[f32], c: &[f32], h: &mut [f32]) {
-        let (r, dd) = (4 * d, d.max(1));
-        let it = gates.chunks_exact(r.max(1)).zip(c.chunks_exact(dd));
-        for ((gc, cc), hc) in it.zip(h.chunks_exact_mut(dd)) {
-            let (o, cc, hc) = (&gc[2 * d..3 * d], &cc[..d], &mut hc[..d]);
             for k in 0..d {
                 hc[k] = fast_tanh(cc[k]) * o[k];
             }

@@ -1674,63 +1674,38 @@ impl<'a> Graph<'a> {
     /// from it, adds h's share to dc and forms the whole pre-activation gradient, all four
     /// blocks, and dc_prev. That saves zeroing and re-reading the 4d x N gate gradient (about a
     /// fifth of an LSTM step) and, since session 10, re-reading each column's activations in
-    /// three loops (see docs/results.md). The gate node never receives a gradient, so it is
-    /// not exposed.
+    /// three loops (see docs/results.md). The forward is one sweep as well
+    /// ([`lstm_cell::step_forward`]: each column's gates, c and h while its gates are in L1).
+    /// The gate node never receives a gradient, so it is not exposed.
     pub fn lstm(&mut self, pre: Var, c_prev: Var) -> (Var, Var) {
-        let gates = self.lstm_gates(pre);
-        let c = self.lstm_cell(gates, c_prev);
-        let h = self.lstm_hidden(gates, c);
-        debug_assert_eq!(
-            h.index(),
-            c.index() + 1,
-            "lstm: h must follow c on the tape"
-        );
-        (h, c)
-    }
-
-    /// Gate activations: sigmoid on the first three blocks, tanh on the candidate.
-    fn lstm_gates(&mut self, pre: Var) -> Var {
         let (r, n) = self.shape(pre);
-        assert_eq!(r % 4, 0, "lstm_gates: rows must be 4d");
+        assert_eq!(r % 4, 0, "lstm: pre-activation rows must be 4d");
         let d = r / 4;
+        assert_eq!(self.shape(c_prev), (d, n), "lstm: c_prev shape");
+        // Three nodes (gates, c, h; h right after c, see `lstm_partner`), one forward sweep.
         let ng = self.needs(pre);
-        let (v, mut out) = self.push(Op::LstmGates(pre), r, n, ng);
-        let (nodes, values, params) = self.vals();
-        let pv = val(nodes, values, params, pre).as_slice();
-        lstm_cell::gates_forward(d, pv, out.as_mut_slice());
-        self.finish(v, out)
-    }
-
-    /// LSTM cell state: c = f * c_prev + i * g.
-    fn lstm_cell(&mut self, gates: Var, c_prev: Var) -> Var {
-        let (r, n) = self.shape(gates);
-        let d = r / 4;
-        assert_eq!(self.shape(c_prev), (d, n), "lstm_cell: c_prev shape");
+        let (gates, mut gv) = self.push(Op::LstmGates(pre), r, n, ng);
         let ng = self.needs(gates) || self.needs(c_prev);
-        let (v, mut out) = self.push(Op::LstmCell { gates, c_prev }, d, n, ng);
+        let (c, mut cv) = self.push(Op::LstmCell { gates, c_prev }, d, n, ng);
+        let ng = self.needs(gates) || self.needs(c);
+        let (h, mut hv) = self.push(Op::LstmHidden { gates, c }, d, n, ng);
         let (nodes, values, params) = self.vals();
-        let (gv, cv) = (
-            val(nodes, values, params, gates).as_slice(),
+        let (pv, cpv) = (
+            val(nodes, values, params, pre).as_slice(),
             val(nodes, values, params, c_prev).as_slice(),
         );
-        lstm_cell::cell_forward(d, gv, cv, out.as_mut_slice());
-        self.finish(v, out)
-    }
-
-    /// LSTM hidden state: h = tanh(c) * o.
-    fn lstm_hidden(&mut self, gates: Var, c: Var) -> Var {
-        let (r, n) = self.shape(gates);
-        let d = r / 4;
-        assert_eq!(self.shape(c), (d, n), "lstm_hidden: c shape");
-        let ng = self.needs(gates) || self.needs(c);
-        let (v, mut out) = self.push(Op::LstmHidden { gates, c }, d, n, ng);
-        let (nodes, values, params) = self.vals();
-        let (gv, cv) = (
-            val(nodes, values, params, gates).as_slice(),
-            val(nodes, values, params, c).as_slice(),
+        lstm_cell::step_forward(
+            d,
+            pv,
+            cpv,
+            gv.as_mut_slice(),
+            cv.as_mut_slice(),
+            hv.as_mut_slice(),
         );
-        lstm_cell::hidden_forward(d, gv, cv, out.as_mut_slice());
-        self.finish(v, out)
+        self.finish(gates, gv);
+        self.finish(c, cv);
+        self.finish(h, hv);
+        (h, c)
     }
 
     /// Log-softmax over each column (one distribution per agent).
