@@ -17,7 +17,8 @@ wide_fn! {
     /// (sigmoid on the forget, input and output blocks, tanh on the candidate), then
     /// c = f * c_prev + i * g and h = tanh(c) * o while the column's gates are still in L1.
     /// The same operations as three loops over the whole block would do (bit-identical), but
-    /// the 4d x N gates are written once and not read back twice.
+    /// the 4d x N gates are written once and not read back twice. With `pre` empty, `gates`
+    /// holds the pre-activation on entry and the activations replace it in place.
     pub fn step_forward(
         d: usize,
         pre: &[f32],
@@ -26,17 +27,38 @@ wide_fn! {
         c: &mut [f32],
         h: &mut [f32],
     ) {
-        let (r, dd) = ((4 * d).max(1), d.max(1));
-        let cols = pre
-            .chunks_exact(r)
-            .zip(gates.chunks_exact_mut(r))
-            .zip(c_prev.chunks_exact(dd))
-            .zip(c.chunks_exact_mut(dd))
-            .zip(h.chunks_exact_mut(dd));
-        for ((((p, gc), cp), cc), hc) in cols {
-            {
-                let (os, og) = gc.split_at_mut(3 * d);
-                let (ps, pg) = p.split_at(3 * d);
+        if pre.is_empty() {
+            step_forward_body::<true>(d, pre, c_prev, gates, c, h)
+        } else {
+            step_forward_body::<false>(d, pre, c_prev, gates, c, h)
+        }
+    }
+}
+
+#[inline(always)]
+fn step_forward_body<const IN_PLACE: bool>(
+    d: usize,
+    pre: &[f32],
+    c_prev: &[f32],
+    gates: &mut [f32],
+    c: &mut [f32],
+    h: &mut [f32],
+) {
+    let (r, dd) = ((4 * d).max(1), d.max(1));
+    let n = c.len() / dd;
+    for j in 0..n {
+        let gc = &mut gates[j * r..][..r];
+        {
+            let (os, og) = gc.split_at_mut(3 * d);
+            if IN_PLACE {
+                for o in os.iter_mut() {
+                    *o = fast_sigmoid(*o);
+                }
+                for o in og.iter_mut() {
+                    *o = fast_tanh(*o);
+                }
+            } else {
+                let (ps, pg) = pre[j * r..][..r].split_at(3 * d);
                 for (o, &x) in os.iter_mut().zip(ps) {
                     *o = fast_sigmoid(x);
                 }
@@ -44,14 +66,20 @@ wide_fn! {
                     *o = fast_tanh(x);
                 }
             }
-            let (f, i, o, g) = (&gc[..d], &gc[d..2 * d], &gc[2 * d..3 * d], &gc[3 * d..4 * d]);
-            let (cp, cc, hc) = (&cp[..d], &mut cc[..d], &mut hc[..d]);
-            for k in 0..d {
-                cc[k] = f[k] * cp[k] + i[k] * g[k];
-            }
-            for k in 0..d {
-                hc[k] = fast_tanh(cc[k]) * o[k];
-            }
+        }
+        let (f, i, o, g) = (
+            &gc[..d],
+            &gc[d..2 * d],
+            &gc[2 * d..3 * d],
+            &gc[3 * d..][..d],
+        );
+        let at = j * d;
+        let (cp, cc, hc) = (&c_prev[at..][..d], &mut c[at..][..d], &mut h[at..][..d]);
+        for k in 0..d {
+            cc[k] = f[k] * cp[k] + i[k] * g[k];
+        }
+        for k in 0..d {
+            hc[k] = fast_tanh(cc[k]) * o[k];
         }
     }
 }

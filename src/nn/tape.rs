@@ -1685,13 +1685,30 @@ impl<'a> Graph<'a> {
         // Three nodes (gates, c, h; h right after c, see `lstm_partner`), one forward sweep.
         let ng = self.needs(pre);
         let (gates, mut gv) = self.push(Op::LstmGates(pre), r, n, ng);
+        // A pre-activation read by the gates alone, of an op whose backward does not read its
+        // own value (as for `linear_acc_into`), is not needed once the gates are formed: they
+        // are written over it, column by column, while it is in L1 (`pre` is then consumed).
+        let t = &mut *self.tape;
+        let in_place = t.uses[pre.index()] == 1
+            && matches!(
+                t.nodes[pre.index()].op,
+                Op::Linear { .. } | Op::EmbedBag { .. } | Op::HearLinear { .. }
+            );
+        if in_place {
+            std::mem::swap(&mut gv, &mut t.values[pre.index()]);
+            t.consumed[pre.index()] = true;
+        }
         let ng = self.needs(gates) || self.needs(c_prev);
         let (c, mut cv) = self.push(Op::LstmCell { gates, c_prev }, d, n, ng);
         let ng = self.needs(gates) || self.needs(c);
         let (h, mut hv) = self.push(Op::LstmHidden { gates, c }, d, n, ng);
         let (nodes, values, params) = self.vals();
         let (pv, cpv) = (
-            val(nodes, values, params, pre).as_slice(),
+            if in_place {
+                &[][..]
+            } else {
+                val(nodes, values, params, pre).as_slice()
+            },
             val(nodes, values, params, c_prev).as_slice(),
         );
         lstm_cell::step_forward(
