@@ -2179,13 +2179,16 @@ impl<'a> Graph<'a> {
             &mut sink,
             tmp,
         );
-        if take_g {
-            std::mem::swap(&mut t.deferred[i], &mut g);
-        }
         // Node i's gradient has been read for the last time in this pass (every reader of a
         // node comes after it on the tape), and so has its LSTM hidden partner's: both buffers
-        // go back to the pool while they are warm.
-        t.spare.release(&mut t.grads[i], g);
+        // go back to the pool while they are warm. (A deferred sum that took the gradient
+        // whole hands back its old buffer instead, untouched since the last flush: cold.)
+        if take_g {
+            std::mem::swap(&mut t.deferred[i], &mut g);
+            t.spare.put_cold(g);
+        } else {
+            t.spare.release(&mut t.grads[i], g);
+        }
         if lstm_partner(&t.nodes, i + 1) == Some(i) {
             let h = std::mem::take(&mut t.grads[i + 1]);
             t.spare.release(&mut t.grads[i + 1], h);
