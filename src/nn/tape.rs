@@ -470,11 +470,20 @@ impl Spare {
     /// Give `slot` a buffer of at least `need` elements for a gradient about to be written:
     /// a warm one from the pool if one fits (the slot's old buffer goes to the cold end).
     fn refill(&mut self, slot: &mut Mat, need: usize) {
-        if Self::pooled(need)
-            && let Some(m) = self.take(need)
-        {
+        if !Self::pooled(need) {
+            return;
+        }
+        if let Some(m) = self.take(need) {
             let old = std::mem::replace(slot, m);
             self.put_cold(old);
+        } else if Self::capacity(slot) < need {
+            // A new buffer, with room for a few more columns than this step has: the column
+            // count moves from step to step, and an exact fit would be outgrown, and a new
+            // buffer made, over and over before the pool settled.
+            let mut v: Vec<f32> = std::mem::take(slot).data.into();
+            v.clear();
+            v.reserve_exact(need + need / 4);
+            *slot = Mat::from_vec(0, 0, v);
         }
     }
 
