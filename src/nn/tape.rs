@@ -1679,13 +1679,15 @@ impl<'a> Graph<'a> {
     /// c = f * c_prev + i * g and h = tanh(c) * o, where f, i, o are sigmoids and g a tanh.
     ///
     /// It is three nodes (gate activations, c, h) built back to back, but one backward sweep
-    /// ([`lstm_cell::cell_backward`]): `backward_from` skips h's node and c's node reads dh
+    /// (`lstm_cell::cell_backward`): the backward sweep skips h's node and c's node reads dh
     /// from it, adds h's share to dc and forms the whole pre-activation gradient, all four
     /// blocks, and dc_prev. That saves zeroing and re-reading the 4d x N gate gradient (about a
     /// fifth of an LSTM step) and, since session 10, re-reading each column's activations in
     /// three loops (see docs/results.md). The forward is one sweep as well
-    /// ([`lstm_cell::step_forward`]: each column's gates, c and h while its gates are in L1).
-    /// The gate node never receives a gradient, so it is not exposed.
+    /// (`lstm_cell::step_forward`: each column's gates, c and h while its gates are in L1),
+    /// and when `pre` is a layer's output read by nothing else, the gates are written over it:
+    /// `pre` is then consumed (reading it later panics, as for [`Self::linear_acc_into`]'s
+    /// base). The gate node never receives a gradient, so it is not exposed.
     pub fn lstm(&mut self, pre: Var, c_prev: Var) -> (Var, Var) {
         let (r, n) = self.shape(pre);
         assert_eq!(r % 4, 0, "lstm: pre-activation rows must be 4d");
@@ -1774,7 +1776,7 @@ impl<'a> Graph<'a> {
         self.finish(v, out)
     }
 
-    /// Columns of `x` picked by `idx` (repeats allowed): out[:, c] = x[:, idx[c]]. The rollout
+    /// Columns of `x` picked by `idx` (repeats allowed): `out[:, c] = x[:, idx[c]]`. The rollout
     /// uses it to carry recurrent state between steps whose column sets differ, so that slots
     /// which never held a car share one column (see `train::rollout`); the backward pass sums
     /// the gradients of repeated columns.
@@ -1879,7 +1881,6 @@ impl<'a> Graph<'a> {
         self.backward_from(&[loss], 0);
     }
 
-    /// Backpropagate from `seeds` (each seeded with gradient 1 everywhere), visiting only nodes
     /// Defer the weight gradients of parameter layers (linear W, embedding tables) while on:
     /// each backward pass adds a node's output gradient into a per-node sum instead of forming
     /// dW = g x^T, and [`Graph::flush_param_grads`] forms (sum g) x^T once. Exact by linearity,
@@ -2014,8 +2015,10 @@ impl<'a> Graph<'a> {
         t.deferred_nodes.clear();
     }
 
-    /// with index >= `lowest`: gradients stop at that mark. Truncated BPTT (notes 4.3) calls this
-    /// once per chunk with the chunk's losses and the window's first node.
+    /// Backpropagate from `seeds` (each seeded with gradient 1 everywhere), visiting only nodes
+    /// with index >= `lowest`: gradients stop at that mark. Truncated BPTT (notes 4.3) needs one
+    /// such pass per chunk, with the chunk's losses and the window's first node; the trainer runs
+    /// them all at once with [`Self::backward_passes`].
     pub fn backward_from(&mut self, seeds: &[Var], lowest: usize) {
         let Some(top) = self.seed_pass(seeds) else {
             return;
