@@ -513,14 +513,10 @@ fn grad_hear_linear_clique_and_local() {
     }
 }
 
-/// `hear_linear` against the two-product form it replaces (`linear_acc_into`, `comm`,
-/// `linear_acc_into`), in an LSTM-like recurrence with truncated, overlapping backward passes
-/// and deferred weight gradients (notes 4.3): the same values and gradients up to float
-/// rounding, the same with deferral as without.
-#[test]
-fn hear_linear_matches_the_two_product_form() {
-    let d = 3;
-    let p = rand_params(
+/// The parameters of a CommNet-LSTM-like step (notes 3.2) of hidden size `d`: W, C, their
+/// biases, a 5-word embedding table, a 2-row head and the table's bias (in that order).
+fn lstm_hear_params(d: usize, seed: u64) -> Params {
+    rand_params(
         &[
             ("w", 4 * d, d),
             ("c", 4 * d, d),
@@ -530,8 +526,52 @@ fn hear_linear_matches_the_two_product_form() {
             ("head", 2, d),
             ("table_b", 4 * d, 1),
         ],
-        5,
-    );
+        seed,
+    )
+}
+
+/// One step t of that recurrence over `n` columns: the embedding bag of word (j + t) % 5 per
+/// column, the pre-activation (by `hear_linear`, or by the two-product form it replaces when
+/// not `fused`), the LSTM, and a masked loss on the head (columns where `quiet(j)` get none).
+/// Returns the pre-activation's value (read before the LSTM consumes it), h, c and the loss.
+#[allow(clippy::too_many_arguments)]
+fn lstm_hear_step(
+    g: &mut Graph,
+    v: &[Var],
+    graph: &CommGraph,
+    n: usize,
+    t: u32,
+    (h, c): (Var, Var),
+    fused: bool,
+    quiet: impl Fn(usize) -> bool,
+) -> (Mat, Var, Var, Var) {
+    let offsets: Vec<u32> = (0..=n as u32).collect();
+    let idx: Vec<u32> = (0..n as u32).map(|j| (j + t) % 5).collect();
+    let ex = g.embed_bag(v[4], Some(v[6]), &offsets, &idx);
+    let pre = if fused {
+        g.hear_linear(h, v[0], v[1], Some(v[2]), Some(v[3]), ex, graph)
+    } else {
+        let pre = g.linear_acc_into(h, v[0], Some(v[2]), ex);
+        let heard = g.comm(h, graph);
+        g.linear_acc_into(heard, v[1], Some(v[3]), pre)
+    };
+    let value = g.value(pre).clone();
+    let (h, c) = g.lstm(pre, c);
+    let y = g.linear(h, v[5], None);
+    let mask = g.input(&Mat::from_fn(2, n, |_, j| if quiet(j) { 0.0 } else { 1.0 }));
+    let y = g.mul(y, mask);
+    let loss = reduce(g, y);
+    (value, h, c, loss)
+}
+
+/// `hear_linear` against the two-product form it replaces (`linear_acc_into`, `comm`,
+/// `linear_acc_into`), in an LSTM-like recurrence with truncated, overlapping backward passes
+/// and deferred weight gradients (notes 4.3): the same values and gradients up to float
+/// rounding, the same with deferral as without.
+#[test]
+fn hear_linear_matches_the_two_product_form() {
+    let d = 3;
+    let p = lstm_hear_params(d, 5);
     let graph = mixed_broadcast();
     let n = 11;
     let run = |fused: bool, defer: bool| {
@@ -542,25 +582,13 @@ fn hear_linear_matches_the_two_product_form() {
         let (mut marks, mut losses, mut values) = (Vec::new(), Vec::new(), Vec::new());
         for t in 0..6u32 {
             marks.push(g.mark());
-            let offsets: Vec<u32> = (0..=n as u32).collect();
-            let idx: Vec<u32> = (0..n as u32).map(|j| (j + t) % 5).collect();
-            let ex = g.embed_bag(v[4], Some(v[6]), &offsets, &idx);
-            let pre = if fused {
-                g.hear_linear(h, v[0], v[1], Some(v[2]), Some(v[3]), ex, &graph)
-            } else {
-                let pre = g.linear_acc_into(h, v[0], Some(v[2]), ex);
-                let heard = g.comm(h, &graph);
-                g.linear_acc_into(heard, v[1], Some(v[3]), pre)
-            };
-            values.push(g.value(pre).clone());
-            (h, c) = g.lstm(pre, c);
-            let y = g.linear(h, v[5], None);
             // The dead column 2 and the lone column 8 carry no loss from step 2 on, like parked
             // slots: whole stretches of their columns get no gradient in some passes.
             let quiet = |j: usize| t >= 2 && (j == 2 || j == 8);
-            let mask = g.input(&Mat::from_fn(2, n, |_, j| if quiet(j) { 0.0 } else { 1.0 }));
-            let y = g.mul(y, mask);
-            losses.push(reduce(&mut g, y));
+            let (value, loss);
+            (value, h, c, loss) = lstm_hear_step(&mut g, &v, &graph, n, t, (h, c), fused, quiet);
+            values.push(value);
+            losses.push(loss);
         }
         g.set_defer_param_grads(defer);
         for end in [6usize, 4, 2] {
@@ -598,18 +626,7 @@ fn hear_linear_matches_the_two_product_form() {
 #[test]
 fn backward_passes_equal_one_pass_after_another() {
     let d = 3;
-    let p = rand_params(
-        &[
-            ("w", 4 * d, d),
-            ("c", 4 * d, d),
-            ("bw", 4 * d, 1),
-            ("bc", 4 * d, 1),
-            ("table", 4 * d, 5),
-            ("head", 2, d),
-            ("table_b", 4 * d, 1),
-        ],
-        12,
-    );
+    let p = lstm_hear_params(d, 12);
     let graph = mixed_broadcast();
     let n = 11;
     let steps = 9usize;
@@ -621,19 +638,13 @@ fn backward_passes_equal_one_pass_after_another() {
         let (mut marks, mut losses) = (Vec::new(), Vec::new());
         for t in 0..steps as u32 {
             marks.push(g.mark());
-            let offsets: Vec<u32> = (0..=n as u32).collect();
-            let idx: Vec<u32> = (0..n as u32).map(|j| (j + t) % 5).collect();
-            let ex = g.embed_bag(v[4], Some(v[6]), &offsets, &idx);
-            let pre = g.hear_linear(h, v[0], v[1], Some(v[2]), Some(v[3]), ex, &graph);
-            (h, c) = g.lstm(pre, c);
-            let y = g.linear(h, v[5], None);
             // The dead column 2 loses its loss from step 3 on, the lone column 8 has none
             // before step 5: overlapping passes then disagree on which columns are quiet, both
             // ways round.
             let quiet = |j: usize| (j == 2 && t >= 3) || (j == 8 && t < 5);
-            let mask = g.input(&Mat::from_fn(2, n, |_, j| if quiet(j) { 0.0 } else { 1.0 }));
-            let y = g.mul(y, mask);
-            losses.push(reduce(&mut g, y));
+            let loss;
+            (_, h, c, loss) = lstm_hear_step(&mut g, &v, &graph, n, t, (h, c), true, quiet);
+            losses.push(loss);
         }
         g.set_defer_param_grads(defer);
         let mut passes = Vec::new();

@@ -35,6 +35,18 @@ wide_fn! {
     }
 }
 
+/// A column's four gate blocks, [forget, input, output, candidate], each cut to exactly d
+/// (so that the loops over them vectorise).
+#[inline(always)]
+fn gate_blocks(gc: &[f32], d: usize) -> (&[f32], &[f32], &[f32], &[f32]) {
+    (
+        &gc[..d],
+        &gc[d..2 * d],
+        &gc[2 * d..3 * d],
+        &gc[3 * d..][..d],
+    )
+}
+
 #[inline(always)]
 fn step_forward_body<const IN_PLACE: bool>(
     d: usize,
@@ -67,12 +79,7 @@ fn step_forward_body<const IN_PLACE: bool>(
                 }
             }
         }
-        let (f, i, o, g) = (
-            &gc[..d],
-            &gc[d..2 * d],
-            &gc[2 * d..3 * d],
-            &gc[3 * d..][..d],
-        );
+        let (f, i, o, g) = gate_blocks(gc, d);
         let at = j * d;
         let (cp, cc, hc) = (&c_prev[at..][..d], &mut c[at..][..d], &mut h[at..][..d]);
         for k in 0..d {
@@ -171,12 +178,7 @@ fn cell_backward_body<
     for j in 0..n {
         // Every slice cut to exactly d (or 4d) before the loop, so both copies vectorise.
         let gc = &gates[j * r..][..r];
-        let (f, i, o, g) = (
-            &gc[..d],
-            &gc[d..2 * d],
-            &gc[2 * d..3 * d],
-            &gc[3 * d..][..d],
-        );
+        let (f, i, o, g) = gate_blocks(gc, d);
         let at = j * d;
         let (cp, cc, dhc) = (&c_prev[at..][..d], &c[at..][..d], &dh[at..][..d]);
         let dnc = if HAS_DCN { &dcn[at..][..d] } else { dhc };
