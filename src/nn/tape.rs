@@ -410,7 +410,7 @@ pub struct Tape {
     /// [`Graph::backward_passes`] sweep, swapped in while their pass runs.
     lanes: Vec<Lane>,
     lane_tops: Vec<Option<usize>>,
-    /// Node-gradient buffers no pass holds: a node's gradient is dropped here once its backward
+    /// Node-gradient buffers no pass holds: a node's gradient is put here once its backward
     /// ran, and the next gradient to be written takes the most recent one that fits (see
     /// [`Spare`]).
     spare: Spare,
@@ -433,7 +433,7 @@ impl Spare {
     const CAP: usize = 1024;
 
     fn capacity(m: &Mat) -> usize {
-        m.as_slice().len().max(m.data.as_vec().capacity())
+        m.data.as_vec().capacity()
     }
 
     /// Whether a gradient of `len` elements goes through the pool.
