@@ -847,7 +847,7 @@ fn clique_sums(d: usize, offs: &[u32], snd: &[u32], wts: Option<&[f32]>, x: &[f3
 }
 
 wide_fn! {
-    /// [`clique_sums`]' loop, 16 lanes wide on AVX-512.
+    /// [`clique_sums`]' loop, 16 lanes wide on AVX-512, 8 on AVX2.
     fn clique_sums_into(
         d: usize,
         offs: &[u32],
@@ -2209,9 +2209,9 @@ impl<'a> Graph<'a> {
 }
 
 wide_fn! {
-    /// [`backward_op`] with an AVX-512 build, so its elementwise loops (activation derivatives,
-    /// the embedding-bag scatter, the communication mean) run 16 lanes wide; same operations in
-    /// the same order, so bit-identical results.
+    /// [`backward_op`] with wide (AVX-512 and AVX2) builds, so its elementwise loops (activation
+    /// derivatives, the embedding-bag scatter, the communication mean) run 16 or 8 lanes wide;
+    /// same operations in the same order, so bit-identical results.
     #[allow(clippy::too_many_arguments)]
     fn backward_op_fast(
         node: Node,
@@ -2230,7 +2230,7 @@ wide_fn! {
 }
 
 wide_fn! {
-    /// [`clique_apply`] with an AVX-512 build (see [`backward_op_fast`]).
+    /// [`clique_apply`] with wide builds (see [`backward_op_fast`]).
     #[allow(clippy::too_many_arguments)]
     fn clique_apply_fast(
         d: usize,

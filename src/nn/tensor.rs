@@ -110,7 +110,7 @@ pub fn gemm(c: &mut Mat, alpha: f32, a: &Mat, ta: bool, b: &Mat, tb: bool, beta:
 }
 
 /// `c[:, j] = alpha * a * b[:, j] + beta * c[:, j]` for the columns j in `cols` only (distinct),
-/// the other columns of `c` untouched: `a` is m x k, `b` k x N, `c` m x N. The AVX-512 kernel
+/// the other columns of `c` untouched: `a` is m x k, `b` k x N, `c` m x N. The blocked kernel
 /// reads and writes the listed columns in place (`kernel::try_gemm_cols`); elsewhere they are
 /// gathered, multiplied by [`gemm`] and scattered back.
 pub fn gemm_cols(c: &mut Mat, alpha: f32, a: &Mat, b: &Mat, cols: &[u32], beta: f32) {
@@ -151,7 +151,7 @@ pub fn gemm_cols(c: &mut Mat, alpha: f32, a: &Mat, b: &Mat, cols: &[u32], beta: 
 }
 
 /// `c = alpha * a[:, cols] b[:, cols]^T + beta * c`: `a` is m x N, `b` n x N, `c` m x n, and the
-/// inner dimension runs over the listed columns only. The AVX-512 kernel reads them in place
+/// inner dimension runs over the listed columns only. The blocked kernel reads them in place
 /// (`kernel::try_gemm_inner_cols`, m <= 64); elsewhere they are gathered and [`gemm`] applies.
 pub fn gemm_inner_cols(c: &mut Mat, alpha: f32, a: &Mat, b: &Mat, cols: &[u32], beta: f32) {
     let (m, n) = (a.nrows(), b.nrows());
@@ -404,8 +404,8 @@ mod tests {
     }
 
     /// Outputs of 1-4 rows (the heads): `W x` on the kernel, and `g x^T`, which takes
-    /// `small_rows_gradient` on AVX-512 (as its transpose), with k below, at and above 16
-    /// lanes and a long inner dimension, alpha and beta as the tape uses them.
+    /// `small_rows_gradient` on the blocked kernel (as its transpose), with k below, at and
+    /// above 16 lanes and a long inner dimension, alpha and beta as the tape uses them.
     #[test]
     fn gemm_small_row_outputs_match_a_naive_product() {
         for &(m, k, n) in &[
