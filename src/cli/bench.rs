@@ -442,6 +442,66 @@ pub fn run(a: &BenchArgs) -> Result<()> {
         );
     }
 
+    // The LSTM's per-class products (`Graph::hear_linear`): half the batch's columns, scattered,
+    // read and written in place by the kernel; matrixmultiply needs them gathered first and the
+    // result scattered back, and that copy is timed with it.
+    let cols: Vec<u32> = (0..n as u32).filter(|j| j % 2 == 1).collect();
+    for (label, m, k) in [
+        ("W(200x50) H[:, class], LSTM class gates", 4 * D, D),
+        ("W^T(50x200) dZ[:, class], its backward", D, 4 * D),
+    ] {
+        let a = Mat::from_fn(m, k, |i, j| ((i + 2 * j) % 7) as f32 * 0.01);
+        let bm = Mat::from_fn(k, n, |i, j| ((i * 3 + j) % 5) as f32 * 0.01);
+        let (mut c1, mut c2) = (Mat::zeros(m, n), Mat::zeros(m, n));
+        let (mut bg, mut cg) = (Mat::zeros(k, cols.len()), Mat::zeros(m, cols.len()));
+        let (t1, t2) = median_pair(
+            budget,
+            || commnet::nn::tensor::gemm_cols(&mut c1, 1.0, &a, &bm, &cols, 0.0),
+            || {
+                for (i, &j) in cols.iter().enumerate() {
+                    bg.column_mut(i).copy_from(&bm.column(j as usize));
+                }
+                super::bench_reference::mm(&mut cg, &a, false, &bg, false, false);
+                for (i, &j) in cols.iter().enumerate() {
+                    c2.column_mut(j as usize).copy_from(&cg.column(i));
+                }
+            },
+        );
+        let gf = |t: Duration| 2.0 * (m * k * cols.len()) as f64 / t.as_secs_f64() / 1e9;
+        println!(
+            "  {label:<38} {:6.1} GFLOP/s   gathered + matrixmultiply {:6.1} GFLOP/s",
+            gf(t1),
+            gf(t2)
+        );
+    }
+
+    {
+        // The class's weight gradient, h[:, class] dZ[:, class]^T (50 x 200, inner over the class).
+        let (m, nn) = (D, 4 * D);
+        let a = Mat::from_fn(m, n, |i, j| ((i + 2 * j) % 7) as f32 * 0.01);
+        let bm = Mat::from_fn(nn, n, |i, j| ((i * 3 + j) % 5) as f32 * 0.01);
+        let (mut c1, mut c2) = (Mat::zeros(m, nn), Mat::zeros(m, nn));
+        let (mut ag, mut bg) = (Mat::zeros(m, cols.len()), Mat::zeros(nn, cols.len()));
+        let (t1, t2) = median_pair(
+            budget,
+            || commnet::nn::tensor::gemm_inner_cols(&mut c1, 1.0, &a, &bm, &cols, 0.0),
+            || {
+                for (i, &j) in cols.iter().enumerate() {
+                    ag.column_mut(i).copy_from(&a.column(j as usize));
+                    bg.column_mut(i).copy_from(&bm.column(j as usize));
+                }
+                super::bench_reference::mm(&mut c2, &ag, false, &bg, true, false);
+            },
+        );
+        let gf = |t: Duration| 2.0 * (m * nn * cols.len()) as f64 / t.as_secs_f64() / 1e9;
+        println!(
+            "  {:<38} {:6.1} GFLOP/s   gathered + matrixmultiply {:6.1} GFLOP/s",
+            "h[:, class] dZ[:, class]^T, its weights",
+            gf(t1),
+            gf(t2)
+        );
+    }
+
     println!("== training throughput (environment + forward + backward + update), levers");
     let updates = if a.quick { 3 } else { 20 };
     for name in ["levers-commnet-reinforce", "levers-commnet-supervised"] {
