@@ -454,6 +454,38 @@ mod simd {
         unsafe fn reduce16(parts: [Self::V; 2]) -> f32;
     }
 
+    /// The methods of [`Simd`] that are one intrinsic each, for a vector type and its intrinsics.
+    macro_rules! plain_ops {
+        ($v:ty, $zero:ident, $splat:ident, $fmadd:ident, $mul:ident, $loadu:ident) => {
+            #[inline(always)]
+            unsafe fn zero() -> $v {
+                // SAFETY: the features were detected by the entry point's caller.
+                unsafe { $zero() }
+            }
+            #[inline(always)]
+            unsafe fn splat(x: f32) -> $v {
+                // SAFETY: as for `zero`.
+                unsafe { $splat(x) }
+            }
+            #[inline(always)]
+            unsafe fn fmadd(a: $v, b: $v, c: $v) -> $v {
+                // SAFETY: as for `zero`.
+                unsafe { $fmadd(a, b, c) }
+            }
+            #[inline(always)]
+            unsafe fn mul(a: $v, b: $v) -> $v {
+                // SAFETY: as for `zero`.
+                unsafe { $mul(a, b) }
+            }
+            #[inline(always)]
+            unsafe fn load_full(p: *const f32) -> $v {
+                // SAFETY: the features were detected, and the caller guarantees that a whole
+                // vector's floats are in bounds.
+                unsafe { $loadu(p) }
+            }
+        };
+    }
+
     /// AVX-512F: 16 lanes, 32 registers, masks in mask registers.
     pub(super) struct Avx512;
 
@@ -462,26 +494,14 @@ mod simd {
         const PANEL: usize = 64;
         type V = __m512;
         type M = __mmask16;
-        #[inline(always)]
-        unsafe fn zero() -> __m512 {
-            // SAFETY: the features were detected by the entry point's caller.
-            unsafe { _mm512_setzero_ps() }
-        }
-        #[inline(always)]
-        unsafe fn splat(x: f32) -> __m512 {
-            // SAFETY: the features were detected by the entry point's caller.
-            unsafe { _mm512_set1_ps(x) }
-        }
-        #[inline(always)]
-        unsafe fn fmadd(a: __m512, b: __m512, c: __m512) -> __m512 {
-            // SAFETY: the features were detected by the entry point's caller.
-            unsafe { _mm512_fmadd_ps(a, b, c) }
-        }
-        #[inline(always)]
-        unsafe fn mul(a: __m512, b: __m512) -> __m512 {
-            // SAFETY: the features were detected by the entry point's caller.
-            unsafe { _mm512_mul_ps(a, b) }
-        }
+        plain_ops!(
+            __m512,
+            _mm512_setzero_ps,
+            _mm512_set1_ps,
+            _mm512_fmadd_ps,
+            _mm512_mul_ps,
+            _mm512_loadu_ps
+        );
         #[inline(always)]
         unsafe fn mask(lanes: usize) -> __mmask16 {
             if lanes >= 16 {
@@ -494,11 +514,6 @@ mod simd {
         unsafe fn load(m: __mmask16, p: *const f32) -> __m512 {
             // SAFETY: the caller guarantees the unmasked lanes are in bounds.
             unsafe { _mm512_maskz_loadu_ps(m, p) }
-        }
-        #[inline(always)]
-        unsafe fn load_full(p: *const f32) -> __m512 {
-            // SAFETY: the caller guarantees the 16 floats are in bounds.
-            unsafe { _mm512_loadu_ps(p) }
         }
         #[inline(always)]
         unsafe fn store(m: __mmask16, p: *mut f32, v: __m512) {
@@ -527,26 +542,14 @@ mod simd {
         const PANEL: usize = 16;
         type V = __m256;
         type M = Mask8;
-        #[inline(always)]
-        unsafe fn zero() -> __m256 {
-            // SAFETY: the features were detected by the entry point's caller.
-            unsafe { _mm256_setzero_ps() }
-        }
-        #[inline(always)]
-        unsafe fn splat(x: f32) -> __m256 {
-            // SAFETY: the features were detected by the entry point's caller.
-            unsafe { _mm256_set1_ps(x) }
-        }
-        #[inline(always)]
-        unsafe fn fmadd(a: __m256, b: __m256, c: __m256) -> __m256 {
-            // SAFETY: the features were detected by the entry point's caller.
-            unsafe { _mm256_fmadd_ps(a, b, c) }
-        }
-        #[inline(always)]
-        unsafe fn mul(a: __m256, b: __m256) -> __m256 {
-            // SAFETY: the features were detected by the entry point's caller.
-            unsafe { _mm256_mul_ps(a, b) }
-        }
+        plain_ops!(
+            __m256,
+            _mm256_setzero_ps,
+            _mm256_set1_ps,
+            _mm256_fmadd_ps,
+            _mm256_mul_ps,
+            _mm256_loadu_ps
+        );
         #[inline(always)]
         unsafe fn mask(lanes: usize) -> Mask8 {
             // SAFETY: the features were detected by the entry point's caller.
@@ -569,11 +572,6 @@ mod simd {
                     _mm256_maskload_ps(p, m.bits)
                 }
             }
-        }
-        #[inline(always)]
-        unsafe fn load_full(p: *const f32) -> __m256 {
-            // SAFETY: the caller guarantees the 8 floats are in bounds.
-            unsafe { _mm256_loadu_ps(p) }
         }
         #[inline(always)]
         unsafe fn store(m: Mask8, p: *mut f32, v: __m256) {
@@ -1337,8 +1335,22 @@ mod tests {
         available()
     }
 
-    fn assert_close(got: f32, want: f64, what: &str) {
-        let w = want;
+    /// `got` is the scalar model's `want` to the bit, and close to the product in f64:
+    /// `alpha sum x y + beta old` over `terms`.
+    fn check(
+        got: f32,
+        want: f32,
+        terms: impl Iterator<Item = (f32, f32)>,
+        (alpha, beta, old): (f32, f32, f32),
+        what: &str,
+    ) {
+        assert_eq!(
+            got.to_bits(),
+            want.to_bits(),
+            "{what}: {got} against the model's {want}"
+        );
+        let exact: f64 = terms.map(|(x, y)| x as f64 * y as f64).sum();
+        let w = alpha as f64 * exact + beta as f64 * old as f64;
         assert!(
             (got as f64 - w).abs() <= 1e-4 * (1.0 + w.abs()),
             "{what}: {got} is not a product, want {w}"
@@ -1387,10 +1399,8 @@ mod tests {
                                 let what = format!(
                                     "{isa:?} ({m},{k},{n}) trans_b {trans_b} alpha {alpha} beta {beta} c[{i},{j}]"
                                 );
-                                assert_eq!(c[i + j * m].to_bits(), want.to_bits(), "{what}");
-                                let exact: f64 = terms.map(|(x, y)| x as f64 * y as f64).sum();
-                                let w = alpha as f64 * exact + beta as f64 * old[i + j * m] as f64;
-                                assert_close(c[i + j * m], w, &what);
+                                let abo = (alpha, beta, old[i + j * m]);
+                                check(c[i + j * m], want, terms, abo, &what);
                             }
                         }
                     }
@@ -1452,15 +1462,8 @@ mod tests {
                                     old[x],
                                 )
                             };
-                            assert_eq!(c[x].to_bits(), want.to_bits(), "{what}");
-                            let exact: f64 = (0..k)
-                                .map(|p| a[i + p * m] as f64 * b[p + j * k] as f64)
-                                .sum();
-                            assert_close(
-                                c[x],
-                                alpha as f64 * exact + beta as f64 * old[x] as f64,
-                                &what,
-                            );
+                            let terms = (0..k).map(|p| (a[i + p * m], b[p + j * k]));
+                            check(c[x], want, terms, (alpha, beta, old[x]), &what);
                         }
                     }
                 }
@@ -1504,13 +1507,7 @@ mod tests {
                             let got = c[i + j * m];
                             let what = format!("{isa:?} ({m},{n}) beta {beta} c[{i},{j}]");
                             let want = chain(terms.clone(), alpha, beta, old[i + j * m]);
-                            assert_eq!(got.to_bits(), want.to_bits(), "{what}");
-                            let exact: f64 = terms.map(|(x, y)| x as f64 * y as f64).sum();
-                            assert_close(
-                                got,
-                                alpha as f64 * exact + beta as f64 * old[i + j * m] as f64,
-                                &what,
-                            );
+                            check(got, want, terms, (alpha, beta, old[i + j * m]), &what);
                         }
                     }
                 }
