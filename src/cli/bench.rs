@@ -296,6 +296,27 @@ fn report_only(what: &str, n: usize, wall: Duration, cpu0: Option<f64>, grads: &
     println!("{what}: {n} steps, {ms:.2} ms/step wall, {cpu} ms/step CPU, grad sum {g:.6e}");
 }
 
+/// What the figures were measured on: the CPU model (Linux's /proc/cpuinfo), the cores this
+/// process may use and the product kernel chosen, so that figures from different machine kinds
+/// (an AVX-512 Xeon and an AVX2 EPYC in docs/results.md) are not compared blind.
+fn machine_line() -> String {
+    let model = std::fs::read_to_string("/proc/cpuinfo")
+        .ok()
+        .and_then(|t| {
+            t.lines()
+                .find(|l| l.starts_with("model name"))
+                .and_then(|l| l.split_once(':'))
+                .map(|(_, v)| v.trim().to_string())
+        })
+        .unwrap_or_else(|| "unknown CPU".to_string());
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    format!(
+        "machine: {model}, {cores} core{} available, product kernel {:?}",
+        if cores == 1 { "" } else { "s" },
+        commnet::nn::kernel::kernel()
+    )
+}
+
 pub fn run(a: &BenchArgs) -> Result<()> {
     if run_only(a)? {
         return Ok(());
@@ -306,6 +327,7 @@ pub fn run(a: &BenchArgs) -> Result<()> {
         Duration::from_secs(2)
     };
     let notes = [4.25f64, 2.27];
+    println!("{}", machine_line());
     println!(
         "== autodiff forward+backward of the notes' network (dense input {INPUT}, hidden {D}, K = 2, {B} episodes x {J} agents),"
     );
