@@ -4,8 +4,9 @@
 //!
 //! Why: every product of a CommNet step has a short side (the 50 or 200 features of a layer, the
 //! 1 or 2 rows of a head) and a long side (the 2,880 agents of a batch). matrixmultiply packs
-//! both operands into panels before its micro-kernel runs; on these shapes that packing is 16% of
-//! a step and its kernel reaches about 50 GFLOP/s on this machine (measured with `commnet bench`).
+//! both operands into panels before its micro-kernel runs; on these shapes that packing was 16%
+//! of a step and its kernel reached about 50 GFLOP/s on the AVX-512 Xeon of sessions 3-11
+//! (measured with `commnet bench`).
 //! Here the short operand `A` is read in place (its columns are contiguous: a weight matrix, or a
 //! layer's gradient), each element of the long operand `B` is broadcast once from wherever its
 //! strides put it, and a tile of C stays in registers for the whole inner dimension (AVX-512:
@@ -13,9 +14,10 @@
 //! `commnet bench` times it against matrixmultiply in alternation on the crate's shapes: on
 //! AVX-512, 1.2-1.6x matrixmultiply's rate on a hop, the encoder and both gradient shapes (103
 //! against 87 GFLOP/s forward, 91 against 63 for the weight gradient in one run), about equal on
-//! the LSTM's 200-row gate product. The products over a subset of a batch's columns (the LSTM's
-//! communication classes) read and write the batch in place here; matrixmultiply needs them
-//! gathered and scattered.
+//! the LSTM's 200-row gate product. On AVX2 (an EPYC, session 12) 1.0-1.1x on plain products and
+//! 2x on a head's weight gradient. The products over a subset of a batch's columns (the LSTM's
+//! communication classes) read and write the batch in place here, where matrixmultiply needs
+//! them gathered and scattered: 1.2x on AVX2 with the copies counted.
 //!
 //! **The two builds give the same bits.** Every element of C is one fused multiply-add chain over
 //! the inner index in order, then `alpha * acc (+ beta * c)`; which tile or vector width holds it
