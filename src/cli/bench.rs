@@ -317,6 +317,24 @@ fn machine_line() -> String {
     )
 }
 
+/// `dst`'s column i = `src`'s column `cols[i]` (the copy matrixmultiply needs before a
+/// per-class product).
+fn gather_cols(dst: &mut Mat, src: &Mat, cols: &[u32]) {
+    for (i, &j) in cols.iter().enumerate() {
+        dst.column_mut(i).copy_from(&src.column(j as usize));
+    }
+}
+
+/// One line of the per-class products: `mults` multiply-adds in `ours` and in `theirs`.
+fn class_line(label: &str, mults: usize, ours: Duration, theirs: Duration) {
+    let gf = |t: Duration| 2.0 * mults as f64 / t.as_secs_f64() / 1e9;
+    println!(
+        "  {label:<38} {:6.1} GFLOP/s   gathered + matrixmultiply {:6.1} GFLOP/s",
+        gf(ours),
+        gf(theirs)
+    );
+}
+
 pub fn run(a: &BenchArgs) -> Result<()> {
     if run_only(a)? {
         return Ok(());
@@ -480,21 +498,14 @@ pub fn run(a: &BenchArgs) -> Result<()> {
             budget,
             || commnet::nn::tensor::gemm_cols(&mut c1, 1.0, &a, &bm, &cols, 0.0),
             || {
-                for (i, &j) in cols.iter().enumerate() {
-                    bg.column_mut(i).copy_from(&bm.column(j as usize));
-                }
+                gather_cols(&mut bg, &bm, &cols);
                 super::bench_reference::mm(&mut cg, &a, false, &bg, false, false);
                 for (i, &j) in cols.iter().enumerate() {
                     c2.column_mut(j as usize).copy_from(&cg.column(i));
                 }
             },
         );
-        let gf = |t: Duration| 2.0 * (m * k * cols.len()) as f64 / t.as_secs_f64() / 1e9;
-        println!(
-            "  {label:<38} {:6.1} GFLOP/s   gathered + matrixmultiply {:6.1} GFLOP/s",
-            gf(t1),
-            gf(t2)
-        );
+        class_line(label, m * k * cols.len(), t1, t2);
     }
 
     {
@@ -508,20 +519,13 @@ pub fn run(a: &BenchArgs) -> Result<()> {
             budget,
             || commnet::nn::tensor::gemm_inner_cols(&mut c1, 1.0, &a, &bm, &cols, 0.0),
             || {
-                for (i, &j) in cols.iter().enumerate() {
-                    ag.column_mut(i).copy_from(&a.column(j as usize));
-                    bg.column_mut(i).copy_from(&bm.column(j as usize));
-                }
+                gather_cols(&mut ag, &a, &cols);
+                gather_cols(&mut bg, &bm, &cols);
                 super::bench_reference::mm(&mut c2, &ag, false, &bg, true, false);
             },
         );
-        let gf = |t: Duration| 2.0 * (m * nn * cols.len()) as f64 / t.as_secs_f64() / 1e9;
-        println!(
-            "  {:<38} {:6.1} GFLOP/s   gathered + matrixmultiply {:6.1} GFLOP/s",
-            "h[:, class] dZ[:, class]^T, its weights",
-            gf(t1),
-            gf(t2)
-        );
+        let label = "h[:, class] dZ[:, class]^T, its weights";
+        class_line(label, m * nn * cols.len(), t1, t2);
     }
 
     println!("== training throughput (environment + forward + backward + update), levers");
