@@ -1453,18 +1453,13 @@ mod tests {
                                 assert_eq!(c[x].to_bits(), old[x].to_bits(), "{what} touched");
                                 continue;
                             }
+                            let terms = (0..k).map(|p| (a[i + p * m], b[p + j * k]));
                             let want = if dots && i >= m - tail {
                                 let row: Vec<f32> = (0..k).map(|p| a[i + p * m]).collect();
                                 dot16(&row, &b[j * k..(j + 1) * k], alpha, beta, old[x])
                             } else {
-                                chain(
-                                    (0..k).map(|p| (a[i + p * m], b[p + j * k])),
-                                    alpha,
-                                    beta,
-                                    old[x],
-                                )
+                                chain(terms.clone(), alpha, beta, old[x])
                             };
-                            let terms = (0..k).map(|p| (a[i + p * m], b[p + j * k]));
                             check(c[x], want, terms, (alpha, beta, old[x]), &what);
                         }
                     }
