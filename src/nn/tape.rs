@@ -608,9 +608,19 @@ struct Sink<'s> {
     /// Operand slots reading each node (`Tape::uses`).
     uses: &'s [u32],
     spare: &'s mut Spare,
+    /// The pass's lowest node: gradients of nodes below it would never be read (truncated
+    /// BPTT's window ends there, notes 4.3), so they are not formed. Parameters still take
+    /// theirs.
+    lowest: usize,
 }
 
 impl Sink<'_> {
+    /// Whether `v` takes a gradient in this pass (see [`Sink::get`]).
+    fn wants(&self, v: Var) -> bool {
+        let n = &self.nodes[v.index()];
+        n.needs_grad && (matches!(n.op, Op::Param(_)) || v.index() >= self.lowest)
+    }
+
     fn get(&mut self, v: Var) -> Option<(&mut Mat, bool)> {
         let n = &self.nodes[v.index()];
         if !n.needs_grad {
@@ -620,6 +630,9 @@ impl Sink<'_> {
             return Some((&mut self.pgrads[p.0], false));
         }
         let i = v.index();
+        if i < self.lowest {
+            return None;
+        }
         let first = !self.init[i];
         if first {
             self.spare.refill(&mut self.grads[i], n.rows * n.cols);
@@ -641,7 +654,7 @@ impl Sink<'_> {
     fn give(&mut self, v: Var, g: &mut Mat) -> bool {
         let n = &self.nodes[v.index()];
         let i = v.index();
-        if !n.needs_grad || matches!(n.op, Op::Param(_)) || self.init[i] {
+        if !n.needs_grad || matches!(n.op, Op::Param(_)) || self.init[i] || i < self.lowest {
             return false;
         }
         if n.rows * n.cols != g.len() {
@@ -674,7 +687,10 @@ impl Sink<'_> {
     /// Whether `v` takes a gradient that nothing has written yet (a node, not a parameter).
     fn is_fresh(&self, v: Var) -> bool {
         let n = &self.nodes[v.index()];
-        n.needs_grad && !matches!(n.op, Op::Param(_)) && !self.init[v.index()]
+        n.needs_grad
+            && !matches!(n.op, Op::Param(_))
+            && !self.init[v.index()]
+            && v.index() >= self.lowest
     }
 
     /// Like `get`, but zero-filled on first touch: for ops that write only part of the gradient.
@@ -2175,6 +2191,7 @@ impl<'a> Graph<'a> {
             sums: &mut t.sums,
             uses: &t.uses,
             spare: &mut t.spare,
+            lowest,
         };
         let (y, values) = (&t.values[i], &t.values[..]);
         let (u, f, vars) = (&t.u32s[..], &t.f32s[..], &t.vars[..]);
@@ -2409,12 +2426,15 @@ fn backward_op(
             }
             let (k, bounds, mats, cols) = class_layout(lay);
             let hear_mats = sink.hear_mats;
-            // C^T (w sum_u g_u) per clique, computed before dx is borrowed.
+            // C^T (w sum_u g_u) per clique, computed before dx is borrowed (and not at all at
+            // a truncated pass's lowest step, whose dx nothing reads).
             let mut prods = std::mem::take(&mut sink.hear_tmp[1]);
-            let sums = &mut sink.hear_tmp[0];
-            clique_sums(node.rows, offs, snd, Some(wts), g.as_slice(), sums);
-            reshape(&mut prods, nodes[x.index()].rows, sums.ncols(), false);
-            gemm(&mut prods, 1.0, v(c), true, sums, false, 0.0);
+            if sink.wants(x) {
+                let sums = &mut sink.hear_tmp[0];
+                clique_sums(node.rows, offs, snd, Some(wts), g.as_slice(), sums);
+                reshape(&mut prods, nodes[x.index()].rows, sums.ncols(), false);
+                gemm(&mut prods, 1.0, v(c), true, sums, false, 0.0);
+            }
             let mut live = std::mem::take(&mut *sink.live_cols);
             let quiet = std::mem::take(sink.quiet);
             let told = quiet.0 as usize == sink.self_index;
