@@ -347,3 +347,38 @@ fn recurrent_traffic_training_is_deterministic() {
         assert_ne!(weights(&a), weights(&c), "another seed gives another run");
     }
 }
+
+/// Shards, not threads, fix the gradient's summation order: while there are at least as many
+/// shards as threads, 1, 2 and 3 threads train to the same bits, on the lever task and on a
+/// recurrent traffic model; with more threads than shards, each thread gets its own shard.
+#[test]
+fn weights_do_not_depend_on_the_thread_count() {
+    let lstm = presets::load("traffic-medium-commnet-lstm")
+        .unwrap()
+        .with_overrides(&[
+            "train.episodes_per_update=24".into(),
+            "train.shard_episodes=6".into(),
+            "model.hidden=12".into(),
+            "seed=5".into(),
+        ])
+        .unwrap();
+    let levers = tiny("reinforce", 5)
+        .with_overrides(&["train.shard_episodes=5".into()])
+        .unwrap();
+    for cfg in [lstm, levers] {
+        let run = |threads: usize| {
+            let mut t = Trainer::new(cfg.clone(), threads).unwrap();
+            let stats: Vec<_> = (0..3).map(|_| t.update_once().unwrap()).collect();
+            (stats, weights(&t))
+        };
+        let (s1, w1) = run(1);
+        for threads in [2, 3] {
+            let (s, w) = run(threads);
+            assert_eq!(s1, s, "{}: statistics on {threads} threads", cfg.name);
+            assert_eq!(w1, w, "{}: weights on {threads} threads", cfg.name);
+        }
+        // 24 episodes in shards of 6 (or 16 in shards of 5): 4 shards, so 5 threads cut 5.
+        let (_, w5) = run(5);
+        assert_ne!(w1, w5, "{}: 5 threads sum 5 shards", cfg.name);
+    }
+}

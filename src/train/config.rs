@@ -122,6 +122,14 @@ pub struct TrainConfig {
     pub method: Method,
     /// Episodes per update (288 = 18 workers x 16 in the code, notes 4.5).
     pub episodes_per_update: usize,
+    /// Episodes per shard, the unit of work a thread takes (the update's episodes are cut into
+    /// `ceil(episodes_per_update / shard_episodes)` shards, and into more only when there are
+    /// more threads than that). Threads take shards as they free up, and the shards' gradients
+    /// are summed in shard order, so the result does not depend on the thread count (within
+    /// that bound) and a slow core does not hold the update. Why 72: on the 2-core machine,
+    /// 4 shards of 72 balanced 2 threads and kept a step's matrices small enough for the cache,
+    /// 3-6 % faster than one shard per thread (docs/results.md, session 13).
+    pub shard_episodes: usize,
     pub updates_per_epoch: usize,
     pub epochs: usize,
     pub optimizer: OptimizerConfig,
@@ -147,6 +155,7 @@ impl Default for TrainConfig {
         Self {
             method: Method::Reinforce,
             episodes_per_update: 288,
+            shard_episodes: 72,
             updates_per_epoch: 100,
             epochs: 300,
             optimizer: OptimizerConfig::RmsProp {

@@ -178,13 +178,13 @@ pub struct Trainer {
 
 impl Trainer {
     /// Validate the configuration and build the model (initialised from the run seed), the
-    /// optimiser and one shard per thread.
+    /// optimiser and the shards (`train.shard_episodes` each, at least one per thread).
     pub fn new(cfg: ExperimentConfig, threads: usize) -> Result<Self, TrainError> {
         validate_task(&cfg.task)?;
         let t = &cfg.train;
-        if t.episodes_per_update == 0 || t.updates_per_epoch == 0 {
+        if t.episodes_per_update == 0 || t.updates_per_epoch == 0 || t.shard_episodes == 0 {
             return Err(TrainError::Config(
-                "train.episodes_per_update and train.updates_per_epoch must be at least 1".into(),
+                "train.episodes_per_update, train.updates_per_epoch and train.shard_episodes must be at least 1".into(),
             ));
         }
         let probe = make_env(&cfg.task);
@@ -211,7 +211,7 @@ impl Trainer {
             .num_threads(threads)
             .build()
             .map_err(|e| TrainError::Threads(threads, e.to_string()))?;
-        let shards = Self::make_shards(&cfg.task, t.episodes_per_update, threads);
+        let shards = Self::make_shards(&cfg, t.episodes_per_update, threads);
         let grads = model.params.zeros_like();
         let mut tr = Self {
             cfg,
@@ -231,13 +231,17 @@ impl Trainer {
         Ok(tr)
     }
 
-    fn make_shards(task: &TaskConfig, episodes: usize, threads: usize) -> Vec<Shard> {
-        let n = threads.min(episodes).max(1);
+    /// `episodes` cut into shards of at most `train.shard_episodes` (as even as possible), and
+    /// into one per thread when that is more: the shard count, so the gradient's summation
+    /// order, depends on the thread count only beyond `episodes / shard_episodes` threads.
+    fn make_shards(cfg: &ExperimentConfig, episodes: usize, threads: usize) -> Vec<Shard> {
+        let by_size = episodes.div_ceil(cfg.train.shard_episodes.max(1));
+        let n = by_size.max(threads.min(episodes)).max(1);
         (0..n)
             .map(|k| {
                 let lo = k * episodes / n;
                 let hi = (k + 1) * episodes / n;
-                Shard::new((lo..hi).map(|_| make_env(task)).collect())
+                Shard::new((lo..hi).map(|_| make_env(&cfg.task)).collect())
             })
             .collect()
     }
@@ -324,17 +328,20 @@ impl Trainer {
         let model = &self.model;
         let shards = &mut self.shards;
         let stats: Vec<ShardStats> = self.pool.install(|| {
+            // One shard per rayon job, so a thread that finishes takes the next one (the
+            // shards' order of completion does not matter: their sums are taken below).
             shards
                 .par_iter_mut()
                 .zip(plans.par_iter())
+                .with_max_len(1)
                 .map(|(s, plan)| {
                     s.tape.zero_param_grads();
                     s.run(model, plan, &mut |_: StepView<'_, '_>| {})
                 })
                 .collect()
         });
-        // Sum the shards' gradients in shard order (fixed, so a given thread count is
-        // deterministic).
+        // Sum the shards' gradients in shard order (fixed by the shard count, not by which
+        // thread ran which shard, so the result is deterministic).
         for (k, s) in self.shards.iter().enumerate() {
             for (g, sg) in self.grads.iter_mut().zip(s.tape.param_grads()) {
                 if k == 0 {
@@ -451,7 +458,7 @@ impl Trainer {
         hardness: f64,
         greedy: bool,
     ) -> EvalReport {
-        let mut shards = Self::make_shards(&self.cfg.task, episodes, self.threads);
+        let mut shards = Self::make_shards(&self.cfg, episodes, self.threads);
         for s in &mut shards {
             for e in &mut s.envs {
                 e.set_curriculum(hardness);
@@ -470,6 +477,7 @@ impl Trainer {
             shards
                 .par_iter_mut()
                 .zip(plans.par_iter())
+                .with_max_len(1)
                 .map(|(s, plan)| s.run(model, plan, &mut |_: StepView<'_, '_>| {}))
                 .collect()
         });
