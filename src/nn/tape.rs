@@ -1033,7 +1033,7 @@ fn csr<'a>(
 /// `hear_linear`'s class layout: (K, bounds, cache indices, grouped columns).
 fn class_layout(lay: &[u32]) -> (usize, &[u32], &[u32], &[u32]) {
     let k = lay[0] as usize;
-    (k, &lay[1..k + 2], &lay[k + 2..2 * k + 2], &lay[2 * k + 2..])
+    (k, &lay[1..k + 2], &lay[k + 2..2 * k + 3], &lay[2 * k + 3..])
 }
 
 /// `dst += src^T` (or `dst = src^T` when `first`).
@@ -1571,6 +1571,8 @@ impl<'a> Graph<'a> {
         for &wk in &keys {
             layout.push(self.class_matrix(w, c, wk) as u32);
         }
+        // C^T for the backward's clique term, after the class matrices.
+        layout.push(self.transposed(c) as u32);
         let cols0 = layout.len();
         layout.resize(cols0 + n, 0);
         // Counting sort, stable: class k fills cols[bounds[k]..], column order kept within.
@@ -1657,6 +1659,32 @@ impl<'a> Graph<'a> {
             gemm_cols(&mut out, 1.0, a, xv, cc, 1.0);
         }
         self.finish(v, out)
+    }
+
+    /// The cached transpose of `c` for this pass (at `2 i + 1`; nothing at `2 i`): index i.
+    /// The backward's `C^T (w sum g)` reads it every step of every pass, where `gemm` would
+    /// transpose C anew each time.
+    fn transposed(&mut self, c: Var) -> usize {
+        let t = &mut *self.tape;
+        let key = (c.0, c.0, u32::MAX);
+        if let Some(i) = t.hear_keys.iter().position(|&k| k == key) {
+            return i;
+        }
+        let i = t.hear_keys.len();
+        t.hear_keys.push(key);
+        if t.hear_mats.len() < 2 * (i + 1) {
+            t.hear_mats.resize_with(2 * (i + 1), || Mat::zeros(0, 0));
+        }
+        let cv = val(&t.nodes, &t.values, self.params, c);
+        let (r, q) = cv.shape();
+        let at = &mut t.hear_mats[2 * i + 1];
+        reshape(at, q, r, false);
+        for j in 0..q {
+            for row in 0..r {
+                at[(j, row)] = cv[(row, j)];
+            }
+        }
+        i
     }
 
     /// The cached `W - w C` of this pass (at `2 i`) and its transpose (at `2 i + 1`): index i.
@@ -2433,7 +2461,8 @@ fn backward_op(
                 let sums = &mut sink.hear_tmp[0];
                 clique_sums(node.rows, offs, snd, Some(wts), g.as_slice(), sums);
                 reshape(&mut prods, nodes[x.index()].rows, sums.ncols(), false);
-                gemm(&mut prods, 1.0, v(c), true, sums, false, 0.0);
+                let ct = &hear_mats[2 * mats[k] as usize + 1];
+                gemm(&mut prods, 1.0, ct, false, sums, false, 0.0);
             }
             let mut live = std::mem::take(&mut *sink.live_cols);
             let quiet = std::mem::take(sink.quiet);
