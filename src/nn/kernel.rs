@@ -793,6 +793,18 @@ mod blocked {
             };
             return;
         }
+        // An action head's forward, W h with 1-4 rows: a tile would fill 1-4 of its lanes, so
+        // each element is a dot product of W's row with h's column instead (contiguous, B not
+        // transposed), by the tail rows' rule (16 partial sums), so the same on both builds.
+        if m <= TAIL_ROWS && rsb == 1 && (16..=TAIL_K).contains(&k) {
+            // SAFETY: every column of B is k contiguous floats at b + j csb (csb >= k > 0), and
+            // A and C are in bounds (checked by the caller); m <= TAIL_ROWS, k <= TAIL_K.
+            unsafe {
+                let cols = Span(0, n);
+                tail_dots::<S, _>(0, m, k, cols, a, lda, b, csb as usize, c, ldc, alpha, beta)
+            };
+            return;
+        }
         let mut i = 0;
         while i < m {
             let rows = (m - i).min(S::PANEL);
@@ -916,7 +928,7 @@ mod blocked {
         if dots {
             // SAFETY: rows main..m are below m and the listed columns are in bounds (checked
             // by the caller); the gathered rows fit the buffer (k <= TAIL_K).
-            unsafe { tail_dots::<S>(main, tail, k, cols, a, lda, b, ldb, c, ldc, alpha, beta) }
+            unsafe { tail_dots::<S, _>(main, tail, k, cols, a, lda, b, ldb, c, ldc, alpha, beta) }
         }
     }
 
@@ -928,11 +940,11 @@ mod blocked {
     /// vector, two AVX2 ones), then `Simd::reduce16`.
     #[inline(always)]
     #[allow(clippy::too_many_arguments)]
-    unsafe fn tail_dots<S: Simd>(
+    unsafe fn tail_dots<S: Simd, I: Inner>(
         r0: usize,
         tail: usize,
         k: usize,
-        cols: &[u32],
+        cols: I,
         a: *const f32,
         lda: usize,
         b: *const f32,
@@ -956,9 +968,10 @@ mod blocked {
             let all = S::mask(S::LANES);
             let rest_masks: [S::M; 2] =
                 std::array::from_fn(|q| S::mask(rest.saturating_sub(q * S::LANES).min(S::LANES)));
-            for &j in cols {
-                let bp = b.wrapping_add(j as usize * ldb);
-                let cp = c.wrapping_add(r0 + j as usize * ldc);
+            for t in 0..cols.len() {
+                let j = cols.at(t);
+                let bp = b.wrapping_add(j * ldb);
+                let cp = c.wrapping_add(r0 + j * ldc);
                 for (r, row) in rows.iter().enumerate().take(tail) {
                     let mut acc = [S::zero(); 2];
                     for q in 0..full {
@@ -1361,14 +1374,19 @@ mod tests {
 
     /// Every tile width and row-panel height of both builds, with remainders, both B
     /// orientations, and beta = 0 over garbage (NaN) as the backward passes use it: each
-    /// element bit for bit the scalar chain (hence the same on AVX-512 and AVX2), and close to
-    /// the product in f64.
+    /// element bit for bit the scalar chain, or the 16-lane dot product for 1-4 rows over
+    /// contiguous B columns (hence the same on AVX-512 and AVX2), and close to the product in
+    /// f64.
     #[test]
     fn both_builds_give_the_scalar_chain_bit_for_bit() {
         for &isa in builds() {
             for &(m, k, n) in &[
                 (1, 1, 1),
                 (2, 50, 37),
+                (4, 16, 9),
+                (1, 15, 5),
+                (3, 513, 4),
+                (5, 50, 7),
                 (17, 3, 13),
                 (50, 50, 61),
                 (64, 7, 6),
@@ -1397,7 +1415,14 @@ mod tests {
                         for j in 0..n {
                             for i in 0..m {
                                 let terms = (0..k).map(|p| (a[i + p * m], b[p * rsb + j * csb]));
-                                let want = chain(terms.clone(), alpha, beta, old[i + j * m]);
+                                // 1-4 rows over contiguous columns of B: dot products.
+                                let dots = m <= 4 && !trans_b && (16..=512).contains(&k);
+                                let want = if dots {
+                                    let row: Vec<f32> = (0..k).map(|p| a[i + p * m]).collect();
+                                    dot16(&row, &b[j * k..(j + 1) * k], alpha, beta, old[i + j * m])
+                                } else {
+                                    chain(terms.clone(), alpha, beta, old[i + j * m])
+                                };
                                 let what = format!(
                                     "{isa:?} ({m},{k},{n}) trans_b {trans_b} alpha {alpha} beta {beta} c[{i},{j}]"
                                 );
