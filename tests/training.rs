@@ -366,19 +366,38 @@ fn weights_do_not_depend_on_the_thread_count() {
         .with_overrides(&["train.shard_episodes=5".into()])
         .unwrap();
     for cfg in [lstm, levers] {
+        // The first update's gradient, then the weights after three.
         let run = |threads: usize| {
             let mut t = Trainer::new(cfg.clone(), threads).unwrap();
-            let stats: Vec<_> = (0..3).map(|_| t.update_once().unwrap()).collect();
-            (stats, weights(&t))
+            let mut stats = vec![t.update_once().unwrap()];
+            let grad: Vec<f32> = t
+                .last_gradients()
+                .iter()
+                .flat_map(|g| g.as_slice().to_vec())
+                .collect();
+            stats.extend((0..2).map(|_| t.update_once().unwrap()));
+            (stats, grad, weights(&t))
         };
-        let (s1, w1) = run(1);
+        let (s1, g1, w1) = run(1);
         for threads in [2, 3] {
-            let (s, w) = run(threads);
+            let (s, _, w) = run(threads);
             assert_eq!(s1, s, "{}: statistics on {threads} threads", cfg.name);
             assert_eq!(w1, w, "{}: weights on {threads} threads", cfg.name);
         }
-        // 24 episodes in shards of 6 (or 16 in shards of 5): 4 shards, so 5 threads cut 5.
-        let (_, w5) = run(5);
+        // 24 episodes in shards of 6 (or 16 in shards of 5): 4 shards, so 5 threads cut 5,
+        // which sums in another order but is the same mean gradient (each shard scales by
+        // the update's episodes, not its own): other bits, the same gradient up to rounding.
+        let (_, g5, w5) = run(5);
         assert_ne!(w1, w5, "{}: 5 threads sum 5 shards", cfg.name);
+        let scale = g1.iter().fold(0f32, |m, g| m.max(g.abs()));
+        let diff = g1
+            .iter()
+            .zip(&g5)
+            .fold(0f32, |m, (a, b)| m.max((a - b).abs()));
+        assert!(
+            scale > 0.0 && diff <= 1e-5 * scale,
+            "{}: 5 shards' gradient differs by {diff} (scale {scale})",
+            cfg.name
+        );
     }
 }
