@@ -778,6 +778,32 @@ mod blocked {
         c: *mut f32,
         ldc: usize,
     ) {
+        // One or two columns over several row panels (an action head's weight gradient, solved
+        // transposed as X g^T): panel after panel, each element's chain would wait on its own
+        // previous multiply-add (one in flight per accumulator, two per panel); one tile over
+        // all of the rows keeps every row vector's chain in flight at once. Same chains.
+        if n <= 2 && m > S::PANEL && m <= 64 {
+            // SAFETY: the caller checked the bounds for m x n.
+            unsafe {
+                match (m.div_ceil(S::LANES), n) {
+                    (2, 1) => tall::<S, 2, 1>(m, k, alpha, a, lda, b, rsb, csb, beta, c, ldc),
+                    (3, 1) => tall::<S, 3, 1>(m, k, alpha, a, lda, b, rsb, csb, beta, c, ldc),
+                    (4, 1) => tall::<S, 4, 1>(m, k, alpha, a, lda, b, rsb, csb, beta, c, ldc),
+                    (5, 1) => tall::<S, 5, 1>(m, k, alpha, a, lda, b, rsb, csb, beta, c, ldc),
+                    (6, 1) => tall::<S, 6, 1>(m, k, alpha, a, lda, b, rsb, csb, beta, c, ldc),
+                    (7, 1) => tall::<S, 7, 1>(m, k, alpha, a, lda, b, rsb, csb, beta, c, ldc),
+                    (8, 1) => tall::<S, 8, 1>(m, k, alpha, a, lda, b, rsb, csb, beta, c, ldc),
+                    (2, _) => tall::<S, 2, 2>(m, k, alpha, a, lda, b, rsb, csb, beta, c, ldc),
+                    (3, _) => tall::<S, 3, 2>(m, k, alpha, a, lda, b, rsb, csb, beta, c, ldc),
+                    (4, _) => tall::<S, 4, 2>(m, k, alpha, a, lda, b, rsb, csb, beta, c, ldc),
+                    (5, _) => tall::<S, 5, 2>(m, k, alpha, a, lda, b, rsb, csb, beta, c, ldc),
+                    (6, _) => tall::<S, 6, 2>(m, k, alpha, a, lda, b, rsb, csb, beta, c, ldc),
+                    (7, _) => tall::<S, 7, 2>(m, k, alpha, a, lda, b, rsb, csb, beta, c, ldc),
+                    _ => tall::<S, 8, 2>(m, k, alpha, a, lda, b, rsb, csb, beta, c, ldc),
+                }
+            }
+            return;
+        }
         // A weight gradient, G X^T: a long inner dimension with B transposed (B's row p, C's
         // n columns, contiguous at b + p rsb). When its rows span several row panels (AVX2's
         // 16 at 50 rows), panel after panel would each stream the whole of B (576 kB at 50 x
@@ -816,6 +842,65 @@ mod blocked {
                 )
             }
             i += S::PANEL;
+        }
+    }
+
+    /// All `m` rows (V vectors, the last masked) x NR <= 2 columns of C in one tile, over the
+    /// whole of k: [`tile`]'s chains and write-back with up to 8 row vectors.
+    #[inline(always)]
+    #[allow(clippy::too_many_arguments, clippy::needless_range_loop)]
+    unsafe fn tall<S: Simd, const V: usize, const NR: usize>(
+        m: usize,
+        k: usize,
+        alpha: f32,
+        a: *const f32,
+        lda: usize,
+        b: *const f32,
+        rsb: isize,
+        csb: isize,
+        beta: f32,
+        c: *mut f32,
+        ldc: usize,
+    ) {
+        // SAFETY (whole function): the caller guarantees A's m x k, B's k x NR (at b + p rsb +
+        // j csb) and C's m x NR are in bounds; only the last vector reaches past row m - LANES,
+        // and it is masked to the rows below m.
+        unsafe {
+            let last = S::mask(m - S::LANES * (V - 1));
+            let full = S::mask(S::LANES);
+            let mask = |v: usize| if v + 1 < V { full } else { last };
+            let mut acc = [[S::zero(); NR]; V];
+            let (mut ap, mut bp) = (a, b);
+            for _ in 0..k {
+                let mut bb = [S::zero(); NR];
+                for j in 0..NR {
+                    bb[j] = S::splat(*bp.wrapping_offset(j as isize * csb));
+                }
+                for v in 0..V {
+                    let x = if v + 1 < V {
+                        S::load_full(ap.wrapping_add(S::LANES * v))
+                    } else {
+                        S::load(last, ap.wrapping_add(S::LANES * v))
+                    };
+                    for j in 0..NR {
+                        acc[v][j] = S::fmadd(x, bb[j], acc[v][j]);
+                    }
+                }
+                ap = ap.wrapping_add(lda);
+                bp = bp.wrapping_offset(rsb);
+            }
+            let (al, be) = (S::splat(alpha), S::splat(beta));
+            for j in 0..NR {
+                let cp = c.wrapping_add(j * ldc);
+                for v in 0..V {
+                    let mut r = S::mul(acc[v][j], al);
+                    if beta != 0.0 {
+                        let old = S::load(mask(v), cp.wrapping_add(S::LANES * v));
+                        r = S::fmadd(old, be, r);
+                    }
+                    S::store(mask(v), cp.wrapping_add(S::LANES * v), r);
+                }
+            }
         }
     }
 
@@ -1384,6 +1469,10 @@ mod tests {
                 (1, 1, 1),
                 (2, 50, 37),
                 (4, 16, 9),
+                (50, 300, 1),
+                (50, 40, 2),
+                (64, 9, 1),
+                (17, 200, 2),
                 (1, 15, 5),
                 (3, 513, 4),
                 (5, 50, 7),
