@@ -42,19 +42,27 @@ impl RmsProp {
     }
 }
 
+/// Elements per parallel chunk of an elementwise optimiser step: the LSTM's 400k-element
+/// embedding table splits into a few dozen, small tensors stay whole.
+const STEP_CHUNK: usize = 1 << 14;
+
 impl Optimizer for RmsProp {
+    /// Elementwise, so split into chunks over the current rayon pool (the trainer's, when it
+    /// calls from inside it): the same operations on every element, so the same bits.
     fn step(&mut self, params: &mut Params, grads: &[Mat]) {
+        use rayon::prelude::*;
         let (a, lr, eps) = (self.decay, self.lr, self.eps);
         for ((p, g), m) in params.values_mut().iter_mut().zip(grads).zip(&mut self.m) {
-            for ((p, &g), m) in p
-                .as_mut_slice()
-                .iter_mut()
-                .zip(g.as_slice())
-                .zip(m.as_mut_slice())
-            {
-                *m = a * *m + (1.0 - a) * g * g;
-                *p -= lr * g / (m.sqrt() + eps);
-            }
+            p.as_mut_slice()
+                .par_chunks_mut(STEP_CHUNK)
+                .zip(g.as_slice().par_chunks(STEP_CHUNK))
+                .zip(m.as_mut_slice().par_chunks_mut(STEP_CHUNK))
+                .for_each(|((p, g), m)| {
+                    for ((p, &g), m) in p.iter_mut().zip(g).zip(m) {
+                        *m = a * *m + (1.0 - a) * g * g;
+                        *p -= lr * g / (m.sqrt() + eps);
+                    }
+                });
         }
         self.steps += 1;
     }

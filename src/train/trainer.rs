@@ -91,6 +91,9 @@ pub fn wilson95(k: usize, n: usize) -> (f64, f64) {
     ((c - h).max(0.0), (c + h).min(1.0))
 }
 
+/// Elements per parallel chunk of the shards' gradient sum.
+const SUM_CHUNK: usize = 1 << 14;
+
 /// Index, in the update, of each shard's first episode (the episodes' seeds derive from it).
 fn first_episodes(shards: &[Shard]) -> impl Iterator<Item = usize> + '_ {
     shards.iter().scan(0, |acc, s| {
@@ -341,16 +344,28 @@ impl Trainer {
                 .collect()
         });
         // Sum the shards' gradients in shard order (fixed by the shard count, not by which
-        // thread ran which shard, so the result is deterministic).
-        for (k, s) in self.shards.iter().enumerate() {
-            for (g, sg) in self.grads.iter_mut().zip(s.tape.param_grads()) {
-                if k == 0 {
-                    g.copy_from(sg);
-                } else {
-                    *g += sg;
-                }
-            }
-        }
+        // thread ran which shard, so the result is deterministic), in chunks over the pool:
+        // each element still sums the shards in order, so the chunking changes no bit.
+        let parts: Vec<&[Mat]> = self.shards.iter().map(|s| s.tape.param_grads()).collect();
+        let grads = &mut self.grads;
+        self.pool.install(|| {
+            grads.par_iter_mut().enumerate().for_each(|(p, g)| {
+                g.as_mut_slice()
+                    .par_chunks_mut(SUM_CHUNK)
+                    .enumerate()
+                    .for_each(|(c, out)| {
+                        let lo = c * SUM_CHUNK;
+                        for (k, part) in parts.iter().enumerate() {
+                            let src = &part[p].as_slice()[lo..lo + out.len()];
+                            if k == 0 {
+                                out.copy_from_slice(src);
+                            } else {
+                                out.iter_mut().zip(src).for_each(|(o, &x)| *o += x);
+                            }
+                        }
+                    });
+            });
+        });
         let mut total = ShardStats::default();
         stats.iter().for_each(|s| total.merge(s));
         let norm = clip_global_norm(&mut self.grads, self.cfg.train.max_grad_norm);
@@ -360,7 +375,8 @@ impl Trainer {
                 update: self.update,
             });
         }
-        self.opt.step(&mut self.model.params, &self.grads);
+        let (opt, params, grads) = (&mut self.opt, &mut self.model.params, &self.grads);
+        self.pool.install(|| opt.step(params, grads));
         if let BaselineConfig::MovingAverage { decay } = self.cfg.train.baseline
             && total.return_count > 0
         {
