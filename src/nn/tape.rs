@@ -512,6 +512,20 @@ impl Tape {
         Self::default()
     }
 
+    /// The `hear_linear` cache entry of `key` for this pass: `Ok(i)` if it is there, else
+    /// `Err(i)` for a new entry whose two matrices (at `2 i`, `2 i + 1`) the caller fills.
+    fn hear_slot(&mut self, key: (u32, u32, u32)) -> Result<usize, usize> {
+        if let Some(i) = self.hear_keys.iter().position(|&k| k == key) {
+            return Ok(i);
+        }
+        let i = self.hear_keys.len();
+        self.hear_keys.push(key);
+        if self.hear_mats.len() < 2 * (i + 1) {
+            self.hear_mats.resize_with(2 * (i + 1), || Mat::zeros(0, 0));
+        }
+        Err(i)
+    }
+
     /// Exchange the running pass's state with lane `k`'s (a swap of vector headers).
     fn swap_lane(&mut self, k: usize) {
         let l = &mut self.lanes[k];
@@ -1666,15 +1680,10 @@ impl<'a> Graph<'a> {
     /// transpose C anew each time.
     fn transposed(&mut self, c: Var) -> usize {
         let t = &mut *self.tape;
-        let key = (c.0, c.0, u32::MAX);
-        if let Some(i) = t.hear_keys.iter().position(|&k| k == key) {
-            return i;
-        }
-        let i = t.hear_keys.len();
-        t.hear_keys.push(key);
-        if t.hear_mats.len() < 2 * (i + 1) {
-            t.hear_mats.resize_with(2 * (i + 1), || Mat::zeros(0, 0));
-        }
+        let i = match t.hear_slot((c.0, c.0, u32::MAX)) {
+            Ok(i) => return i,
+            Err(i) => i,
+        };
         let cv = val(&t.nodes, &t.values, self.params, c);
         let (r, q) = cv.shape();
         let at = &mut t.hear_mats[2 * i + 1];
@@ -1690,15 +1699,10 @@ impl<'a> Graph<'a> {
     /// The cached `W - w C` of this pass (at `2 i`) and its transpose (at `2 i + 1`): index i.
     fn class_matrix(&mut self, w: Var, c: Var, wk: f32) -> usize {
         let t = &mut *self.tape;
-        let key = (w.0, c.0, wk.to_bits());
-        if let Some(i) = t.hear_keys.iter().position(|&k| k == key) {
-            return i;
-        }
-        let i = t.hear_keys.len();
-        t.hear_keys.push(key);
-        if t.hear_mats.len() < 2 * (i + 1) {
-            t.hear_mats.resize_with(2 * (i + 1), || Mat::zeros(0, 0));
-        }
+        let i = match t.hear_slot((w.0, c.0, wk.to_bits())) {
+            Ok(i) => return i,
+            Err(i) => i,
+        };
         let (wv, cv) = (
             val(&t.nodes, &t.values, self.params, w),
             val(&t.nodes, &t.values, self.params, c),
