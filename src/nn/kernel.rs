@@ -662,7 +662,7 @@ mod blocked {
     unsafe fn store_tile<S: Simd, const V: usize, const NR: usize>(
         acc: &[[S::V; NR]; V],
         col: impl Fn(usize) -> *mut f32,
-        masks: &[S::M; 4],
+        mask: impl Fn(usize) -> S::M,
         alpha: f32,
         beta: f32,
     ) {
@@ -676,10 +676,10 @@ mod blocked {
                 for v in 0..V {
                     let mut r = S::mul(acc[v][j], al);
                     if beta != 0.0 {
-                        let old = S::load(masks[v], cp.wrapping_add(S::LANES * v));
+                        let old = S::load(mask(v), cp.wrapping_add(S::LANES * v));
                         r = S::fmadd(old, be, r);
                     }
-                    S::store(masks[v], cp.wrapping_add(S::LANES * v), r);
+                    S::store(mask(v), cp.wrapping_add(S::LANES * v), r);
                 }
             }
         }
@@ -722,7 +722,7 @@ mod blocked {
                 ap = ap.wrapping_add(lda);
                 bp = bp.wrapping_offset(rsb);
             }
-            store_tile::<S, V, NR>(&acc, |j| c.wrapping_add(j * ldc), masks, alpha, beta);
+            store_tile::<S, V, NR>(&acc, |j| c.wrapping_add(j * ldc), |v| masks[v], alpha, beta);
         }
     }
 
@@ -889,18 +889,7 @@ mod blocked {
                 ap = ap.wrapping_add(lda);
                 bp = bp.wrapping_offset(rsb);
             }
-            let (al, be) = (S::splat(alpha), S::splat(beta));
-            for j in 0..NR {
-                let cp = c.wrapping_add(j * ldc);
-                for v in 0..V {
-                    let mut r = S::mul(acc[v][j], al);
-                    if beta != 0.0 {
-                        let old = S::load(mask(v), cp.wrapping_add(S::LANES * v));
-                        r = S::fmadd(old, be, r);
-                    }
-                    S::store(mask(v), cp.wrapping_add(S::LANES * v), r);
-                }
-            }
+            store_tile::<S, V, NR>(&acc, |j| c.wrapping_add(j * ldc), mask, alpha, beta);
         }
     }
 
@@ -936,7 +925,7 @@ mod blocked {
                 }
                 ap = ap.wrapping_add(lda);
             }
-            store_tile::<S, V, NR>(&acc, |j| c[j], masks, alpha, beta);
+            store_tile::<S, V, NR>(&acc, |j| c[j], |v| masks[v], alpha, beta);
         }
     }
 
@@ -1184,7 +1173,13 @@ mod blocked {
                 }
             }
             if done {
-                store_tile::<S, V, NR>(&acc, |j| c.wrapping_add(j * ldc), masks, alpha, beta);
+                store_tile::<S, V, NR>(
+                    &acc,
+                    |j| c.wrapping_add(j * ldc),
+                    |v| masks[v],
+                    alpha,
+                    beta,
+                );
             } else {
                 for j in 0..NR {
                     let mut parked = [S::zero(); 4];
