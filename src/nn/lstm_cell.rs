@@ -18,19 +18,22 @@ wide_fn! {
     /// c = f * c_prev + i * g and h = tanh(c) * o while the column's gates are still in L1.
     /// The same operations as three loops over the whole block would do (bit-identical), but
     /// the 4d x N gates are written once and not read back twice. With `pre` empty, `gates`
-    /// holds the pre-activation on entry and the activations replace it in place.
+    /// holds the pre-activation on entry and the activations replace it in place. tanh(c)
+    /// goes to `tc` as well: the backward reads it there instead of evaluating it again in
+    /// each of its 2-3 passes.
     pub fn step_forward(
         d: usize,
         pre: &[f32],
         c_prev: &[f32],
         gates: &mut [f32],
         c: &mut [f32],
+        tc: &mut [f32],
         h: &mut [f32],
     ) {
         if pre.is_empty() {
-            step_forward_body::<true>(d, pre, c_prev, gates, c, h)
+            step_forward_body::<true>(d, pre, c_prev, gates, c, tc, h)
         } else {
-            step_forward_body::<false>(d, pre, c_prev, gates, c, h)
+            step_forward_body::<false>(d, pre, c_prev, gates, c, tc, h)
         }
     }
 }
@@ -54,6 +57,7 @@ fn step_forward_body<const IN_PLACE: bool>(
     c_prev: &[f32],
     gates: &mut [f32],
     c: &mut [f32],
+    tc: &mut [f32],
     h: &mut [f32],
 ) {
     let (r, dd) = ((4 * d).max(1), d.max(1));
@@ -81,31 +85,34 @@ fn step_forward_body<const IN_PLACE: bool>(
         }
         let (f, i, o, g) = gate_blocks(gc, d);
         let at = j * d;
-        let (cp, cc, hc) = (&c_prev[at..][..d], &mut c[at..][..d], &mut h[at..][..d]);
+        let (cp, cc) = (&c_prev[at..][..d], &mut c[at..][..d]);
+        let (tcc, hc) = (&mut tc[at..][..d], &mut h[at..][..d]);
         for k in 0..d {
             cc[k] = f[k] * cp[k] + i[k] * g[k];
         }
         for k in 0..d {
-            hc[k] = fast_tanh(cc[k]) * o[k];
+            let t = fast_tanh(cc[k]);
+            tcc[k] = t;
+            hc[k] = t * o[k];
         }
     }
 }
 
 wide_fn! {
     /// The whole LSTM step's backward in one sweep (the h node's and the cell's, notes 3.1):
-    /// dc = dcn + dh * o * (1 - tanh(c)^2), with dcn the gradient c received from the next
+    /// dc = dcn + dh * o * (1 - tanh(c)^2), tanh(c) as the forward stored it in `tc`, with dcn the gradient c received from the next
     /// step (absent: `dcn` empty), then d pre = [dc c_prev f(1-f), dc g i(1-i),
     /// dh tanh(c) o(1-o), dc i (1-g^2)] and dc_prev (+)= dc * f (skipped when `dcp` is empty).
     /// `quiet[j]` tells whether column j received no gradient at all (so gave zeros).
     /// The same operations in the same order as three separate loops would do (bit-identical),
-    /// but each column's activations are read once and tanh(c) is formed once: the truncated
-    /// BPTT runs this 2-3 times per step (notes 4.3), over data that has left the L2 cache.
+    /// but each column's activations are read once: the truncated BPTT runs this 2-3 times per
+    /// step (notes 4.3), over data that has left the L2 cache.
     #[allow(clippy::too_many_arguments)]
     pub fn cell_backward(
         d: usize,
         gates: &[f32],
         c_prev: &[f32],
-        c: &[f32],
+        tc: &[f32],
         dcn: &[f32],
         dh: &[f32],
         dpre: &mut [f32],
@@ -119,7 +126,7 @@ wide_fn! {
         macro_rules! go {
             ($($n:literal $a:literal $b:literal $c:literal),*) => {
                 match (has_dcn, first_dpre, want_dcp && first_dcp, want_dcp) {
-                    $(($n, $a, $b, $c) => cell_backward_body::<$n, $a, $b, $c>(d, gates, c_prev, c, dcn, dh, dpre, dcp, quiet),)*
+                    $(($n, $a, $b, $c) => cell_backward_body::<$n, $a, $b, $c>(d, gates, c_prev, tc, dcn, dh, dpre, dcp, quiet),)*
                     _ => unreachable!(),
                 }
             };
@@ -165,7 +172,7 @@ fn cell_backward_body<
     d: usize,
     gates: &[f32],
     c_prev: &[f32],
-    c: &[f32],
+    tc: &[f32],
     dcn: &[f32],
     dh: &[f32],
     dpre: &mut [f32],
@@ -173,14 +180,14 @@ fn cell_backward_body<
     quiet: &mut [bool],
 ) {
     let (r, dd) = (4 * d, d.max(1));
-    let n = c.len() / dd;
+    let n = tc.len() / dd;
     assert_eq!(quiet.len(), n, "cell_backward: one quiet flag per column");
     for j in 0..n {
         // Every slice cut to exactly d (or 4d) before the loop, so both copies vectorise.
         let gc = &gates[j * r..][..r];
         let (f, i, o, g) = gate_blocks(gc, d);
         let at = j * d;
-        let (cp, cc, dhc) = (&c_prev[at..][..d], &c[at..][..d], &dh[at..][..d]);
+        let (cp, tcc, dhc) = (&c_prev[at..][..d], &tc[at..][..d], &dh[at..][..d]);
         let dnc = if HAS_DCN { &dcn[at..][..d] } else { dhc };
         let dpc: &mut [f32] = if WANT_DCP {
             &mut dcp[at..][..d]
@@ -205,7 +212,7 @@ fn cell_backward_body<
         let (d_o, dg) = rest.split_at_mut(d);
         let (d_o, dg) = (&mut d_o[..d], &mut dg[..d]);
         for k in 0..d {
-            let t = fast_tanh(cc[k]);
+            let t = tcc[k];
             let own = dhc[k] * o[k] * (1.0 - t * t);
             let dc = if HAS_DCN { dnc[k] + own } else { own };
             put::<FIRST_DP>(&mut df[k], dc * cp[k] * f[k] * (1.0 - f[k]));

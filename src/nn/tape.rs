@@ -104,9 +104,15 @@ enum Op {
         classes: Span,
     },
     LstmGates(Var),
+    /// tanh(c) of the cell node right after it, written by the forward sweep for the
+    /// backward's use (it is read 2-3 times per step under truncated BPTT, notes 4.3, and
+    /// was re-evaluated each time). A store, not a function: it never receives a gradient.
+    LstmTanh,
     LstmCell {
         gates: Var,
         c_prev: Var,
+        /// The [`Op::LstmTanh`] node holding tanh(c).
+        tanh: Var,
     },
     LstmHidden {
         gates: Var,
@@ -142,7 +148,7 @@ impl Op {
     /// Call `f` on every node this op reads (parameters included), once per operand slot.
     fn for_each_input(&self, vars: &[Var], mut f: impl FnMut(Var)) {
         match *self {
-            Op::Param(_) | Op::Input => {}
+            Op::Param(_) | Op::Input | Op::LstmTanh => {}
             Op::Linear { x, w, b, base } => {
                 f(x);
                 f(w);
@@ -175,8 +181,13 @@ impl Op {
             Op::LstmCell {
                 gates: a,
                 c_prev: b,
+                tanh,
+            } => {
+                f(a);
+                f(b);
+                f(tanh);
             }
-            | Op::LstmHidden { gates: a, c: b } => {
+            Op::LstmHidden { gates: a, c: b } => {
                 f(a);
                 f(b);
             }
@@ -1757,8 +1768,18 @@ impl<'a> Graph<'a> {
             std::mem::swap(&mut gv, &mut t.values[pre.index()]);
             t.consumed[pre.index()] = true;
         }
+        let (tanh, mut tv) = self.push(Op::LstmTanh, d, n, false);
         let ng = self.needs(gates) || self.needs(c_prev);
-        let (c, mut cv) = self.push(Op::LstmCell { gates, c_prev }, d, n, ng);
+        let (c, mut cv) = self.push(
+            Op::LstmCell {
+                gates,
+                c_prev,
+                tanh,
+            },
+            d,
+            n,
+            ng,
+        );
         let ng = self.needs(gates) || self.needs(c);
         let (h, mut hv) = self.push(Op::LstmHidden { gates, c }, d, n, ng);
         let (nodes, values, params) = self.vals();
@@ -1776,9 +1797,11 @@ impl<'a> Graph<'a> {
             cpv,
             gv.as_mut_slice(),
             cv.as_mut_slice(),
+            tv.as_mut_slice(),
             hv.as_mut_slice(),
         );
         self.finish(gates, gv);
+        self.finish(tanh, tv);
         self.finish(c, cv);
         self.finish(h, hv);
         (h, c)
@@ -2677,12 +2700,16 @@ fn backward_op(
                 }
             }
         }
-        Op::LstmGates(_) => {
+        Op::LstmGates(_) | Op::LstmTanh => {
             // Never reached: the cell's backward writes the pre-activation gradient directly
-            // (see `Graph::lstm`), so the gate node gets none.
-            unreachable!("lstm gate node received a gradient");
+            // (see `Graph::lstm`), so the gate and tanh nodes get none.
+            unreachable!("lstm gate or tanh node received a gradient");
         }
-        Op::LstmCell { gates, c_prev } => {
+        Op::LstmCell {
+            gates,
+            c_prev,
+            tanh,
+        } => {
             // The whole step's backward (see `Graph::lstm`): gs is the dc that later steps sent
             // (when any did: `init[me]`), the h node right after this one holds dh, untouched
             // by its own visit, and one sweep forms dc, the pre-activation's gradient (all four
@@ -2725,10 +2752,10 @@ fn backward_op(
                 Some((m, first)) => (m.as_mut_slice(), first),
                 None => (&mut no_dcp[..], false),
             };
-            let cs = y.as_slice();
+            let ts = v(tanh).as_slice();
             quiet.resize(node.cols, false);
             let q = &mut quiet[..];
-            lstm_cell::cell_backward(d, gv, cv, cs, dcn, dhs, dps, first_dp, dcp, first_dcp, q);
+            lstm_cell::cell_backward(d, gv, cv, ts, dcn, dhs, dps, first_dp, dcp, first_dcp, q);
             sink.quiet.1 = quiet;
             // Only a fresh gradient is exactly what this sweep wrote.
             sink.quiet.0 = if dp.is_some() && first_dp {
