@@ -256,7 +256,8 @@ fn run_only(a: &BenchArgs) -> Result<bool> {
         return Ok(true);
     }
     if let Some(n) = a.train_only {
-        let mut tr = Trainer::new(load_preset(&a.preset, a.full_bptt)?, a.threads)?;
+        let cfg = load_preset(&a.preset, a.full_bptt)?.with_overrides(&a.sets)?;
+        let mut tr = Trainer::new(cfg, a.threads)?;
         tr.set_hardness(a.hardness);
         let m = measure(&mut tr, n)?;
         println!(

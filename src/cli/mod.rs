@@ -170,6 +170,15 @@ pub struct BenchArgs {
     /// With `--train-only`: full BPTT instead of the preset's truncation (the paper's text).
     #[arg(long, hide = true, requires = "train_only")]
     pub full_bptt: bool,
+    /// With `--train-only`: `key=value` config overrides, as for `train --set` (to time a
+    /// variant, such as another `train.shard_episodes`).
+    #[arg(
+        long = "set",
+        hide = true,
+        requires = "train_only",
+        value_name = "KEY=VALUE"
+    )]
+    pub sets: Vec<String>,
 }
 
 /// Threads to use: the flag, or every core.
