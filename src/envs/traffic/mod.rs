@@ -187,6 +187,19 @@ pub struct TrafficJunction {
     /// Number of cars per cell, row-major.
     occupancy: Vec<u8>,
     stats: EpisodeStats,
+    /// The active cars in arrival order as every observation reads them: cell and the words
+    /// they show ([`CarWords`]). Rebuilt after each change of the cars (`refresh_view`), so
+    /// that each of the step's up to `n_max` observations scans a short flat list instead of
+    /// chasing the route tables and word maps for every car again.
+    view: Vec<CarWords>,
+}
+
+/// One active car as observations see it: its cell and its four words (`agent`,
+/// `agent{slot+1}`, `route{r+1}`, `ay{y}x{x}`), in increasing order.
+#[derive(Clone, Copy, Debug)]
+struct CarWords {
+    cell: Cell,
+    words: [u32; 4],
 }
 
 impl TrafficJunction {
@@ -235,6 +248,7 @@ impl TrafficJunction {
             order: Vec::with_capacity(n_slots),
             occupancy: vec![0; n_cells],
             stats: EpisodeStats::default(),
+            view: Vec::with_capacity(n_slots),
         };
         env.reset(0);
         Ok(env)
@@ -382,7 +396,27 @@ impl TrafficJunction {
             });
         }
         self.activate(slot, route, route_pos, age);
+        self.refresh_view();
         Ok(())
+    }
+
+    /// Rebuild [`Self::view`] from the slots (after `reset`, `step` and `place_car`).
+    fn refresh_view(&mut self) {
+        let st = &*self.stat;
+        self.view.clear();
+        for &slot in &self.order {
+            let car = &self.slots[slot];
+            let cell = st.layout.routes[car.route][car.pos];
+            let w = &st.words;
+            let mut words = [
+                w.agent,
+                w.agent_slot[slot],
+                w.route[car.route],
+                w.ay[st.layout.cell_index(cell)],
+            ];
+            words.sort_unstable();
+            self.view.push(CarWords { cell, words });
+        }
     }
 
     fn cell_of(&self, s: &SlotState) -> Cell {
@@ -609,6 +643,7 @@ impl Env for TrafficJunction {
         self.order.clear();
         self.occupancy.iter_mut().for_each(|o| *o = 0);
         self.stats = EpisodeStats::default();
+        self.refresh_view();
     }
 
     fn active(&self, slot: usize) -> bool {
@@ -634,20 +669,41 @@ impl Env for TrafficJunction {
         let side = 2 * v + 1;
         let n_words = st.vocab.len() as u32;
         let start = out.len();
-        out.reserve(4 * self.order.len() + (side * side) as usize);
-        // Active cars only (the arrival list); the order does not matter, the tail is sorted.
-        for &s in &self.order {
-            let car = &self.slots[s];
-            let (y, x) = self.cell_of(car);
+        out.reserve(4 * self.view.len() + (side * side) as usize);
+        // The visible cars by window cell: each car's words are sorted (`refresh_view`), so
+        // cars in distinct cells, taken in window order, give the sorted tail directly. A cell
+        // holding several cars, visible blocks, or more cars than the buffer holds take the
+        // general path: everything appended, then sorted and deduplicated.
+        let mut seen = [(0u32, 0u16); 32];
+        let mut n_seen = 0;
+        let mut simple = !st.layout.blocks_visible;
+        for (k, car) in self.view.iter().enumerate() {
+            let (y, x) = car.cell;
             let (dy, dx) = (y - cy, x - cx);
             if dy.abs() > v || dx.abs() > v {
                 continue;
             }
-            let base = (((dy + v) * side + (dx + v)) as u32) * n_words;
-            out.push(base + st.words.agent);
-            out.push(base + st.words.agent_slot[s]);
-            out.push(base + st.words.route[car.route]);
-            out.push(base + st.words.ay[st.layout.cell_index((y, x))]);
+            let win = ((dy + v) * side + (dx + v)) as u32;
+            if n_seen < seen.len() {
+                seen[n_seen] = (win, k as u16);
+            } else {
+                simple = false;
+            }
+            n_seen += 1;
+            let base = win * n_words;
+            out.extend(car.words.iter().map(|&w| base + w));
+        }
+        if simple {
+            let seen = &mut seen[..n_seen];
+            seen.sort_unstable_by_key(|&(win, _)| win);
+            if seen.windows(2).all(|p| p[0].0 != p[1].0) {
+                out.truncate(start);
+                for &(win, k) in seen.iter() {
+                    let base = win * n_words;
+                    out.extend(self.view[k as usize].words.iter().map(|&w| base + w));
+                }
+                return;
+            }
         }
         if st.layout.blocks_visible {
             for wy in 0..side {
@@ -744,6 +800,7 @@ impl Env for TrafficJunction {
 
         // 3. Arrivals.
         self.arrivals();
+        self.refresh_view();
 
         // 4. Rewards.
         let reuse = self.stat.config.reuse_reward;

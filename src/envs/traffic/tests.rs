@@ -46,6 +46,45 @@ fn obs(e: &TrafficJunction, slot: usize) -> Vec<u32> {
     v
 }
 
+/// `observe` by its definition (notes section 1), from the cars' public state: every word of
+/// every car and block in the window, then sorted and deduplicated.
+fn observe_by_definition(e: &TrafficJunction, slot: usize) -> Vec<u32> {
+    let Some(me) = e.car(slot) else {
+        return Vec::new();
+    };
+    let (st, v) = (&*e.stat, e.config().vision as i32);
+    let (side, n_words) = (2 * v + 1, e.vocab().len() as u32);
+    let mut out = Vec::new();
+    for wy in 0..side {
+        for wx in 0..side {
+            let cell = (me.cell.0 + wy - v, me.cell.1 + wx - v);
+            let base = ((wy * side + wx) as u32) * n_words;
+            for &s in e.active_slots() {
+                let car = e.car(s).unwrap();
+                if car.cell == cell {
+                    let ay = st.words.ay[e.layout().cell_index(cell)];
+                    let w = [
+                        st.words.agent,
+                        st.words.agent_slot[s],
+                        st.words.route[car.route],
+                        ay,
+                    ];
+                    out.extend(w.iter().map(|&w| base + w));
+                }
+            }
+            if e.layout().blocks_visible
+                && e.layout().contains(cell)
+                && st.block[e.layout().cell_index(cell)]
+            {
+                out.push(base + st.words.block);
+            }
+        }
+    }
+    out.sort_unstable();
+    out.dedup();
+    out
+}
+
 #[test]
 fn input_dims_match_the_notes() {
     let dim = |c: TrafficConfig| TrafficJunction::new(c).unwrap().spec().input_dim;
@@ -670,6 +709,7 @@ fn random_rollouts_keep_the_invariants() {
                     assert!(buf.windows(2).all(|w| w[0] < w[1]));
                     assert!(buf.iter().all(|&i| i < dim));
                     assert!(!buf.is_empty());
+                    assert_eq!(buf, observe_by_definition(&e, s));
                 }
                 assert!(r.iter().all(|&x| x <= 0.0));
                 if done {
