@@ -100,9 +100,10 @@ fn step_forward_body<const IN_PLACE: bool>(
 
 wide_fn! {
     /// The whole LSTM step's backward in one sweep (the h node's and the cell's, notes 3.1):
-    /// dc = dcn + dh * o * (1 - tanh(c)^2), tanh(c) as the forward stored it in `tc`, with dcn the gradient c received from the next
-    /// step (absent: `dcn` empty), then d pre = [dc c_prev f(1-f), dc g i(1-i),
-    /// dh tanh(c) o(1-o), dc i (1-g^2)] and dc_prev (+)= dc * f (skipped when `dcp` is empty).
+    /// dc = dcn + dh * o * (1 - tanh(c)^2), with tanh(c) as the forward stored it in `tc` and
+    /// dcn the gradient c received from the next step (absent: `dcn` empty), then d pre =
+    /// [dc c_prev f(1-f), dc g i(1-i), dh tanh(c) o(1-o), dc i (1-g^2)] and dc_prev (+)= dc * f
+    /// (skipped when `dcp` is empty).
     /// `quiet[j]` tells whether column j received no gradient at all (so gave zeros).
     /// The same operations in the same order as three separate loops would do (bit-identical),
     /// but each column's activations are read once: the truncated BPTT runs this 2-3 times per

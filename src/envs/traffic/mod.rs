@@ -674,35 +674,35 @@ impl Env for TrafficJunction {
         // cars in distinct cells, taken in window order, give the sorted tail directly. A cell
         // holding several cars, visible blocks, or more cars than the buffer holds take the
         // general path: everything appended, then sorted and deduplicated.
-        let mut seen = [(0u32, 0u16); 32];
+        let window = |car: &CarWords| {
+            let (dy, dx) = (car.cell.0 - cy, car.cell.1 - cx);
+            (dy.abs() <= v && dx.abs() <= v).then(|| ((dy + v) * side + (dx + v)) as u32)
+        };
+        let mut seen = [(0u32, 0u32); 32];
         let mut n_seen = 0;
-        let mut simple = !st.layout.blocks_visible;
         for (k, car) in self.view.iter().enumerate() {
-            let (y, x) = car.cell;
-            let (dy, dx) = (y - cy, x - cx);
-            if dy.abs() > v || dx.abs() > v {
-                continue;
+            if let Some(win) = window(car) {
+                if n_seen < seen.len() {
+                    seen[n_seen] = (win, k as u32);
+                }
+                n_seen += 1;
             }
-            let win = ((dy + v) * side + (dx + v)) as u32;
-            if n_seen < seen.len() {
-                seen[n_seen] = (win, k as u16);
-            } else {
-                simple = false;
-            }
-            n_seen += 1;
-            let base = win * n_words;
-            out.extend(car.words.iter().map(|&w| base + w));
         }
-        if simple {
+        if !st.layout.blocks_visible && n_seen <= seen.len() {
             let seen = &mut seen[..n_seen];
             seen.sort_unstable_by_key(|&(win, _)| win);
             if seen.windows(2).all(|p| p[0].0 != p[1].0) {
-                out.truncate(start);
                 for &(win, k) in seen.iter() {
                     let base = win * n_words;
                     out.extend(self.view[k as usize].words.iter().map(|&w| base + w));
                 }
                 return;
+            }
+        }
+        for car in &self.view {
+            if let Some(win) = window(car) {
+                let base = win * n_words;
+                out.extend(car.words.iter().map(|&w| base + w));
             }
         }
         if st.layout.blocks_visible {
