@@ -1072,6 +1072,106 @@ mod blocked {
         }
     }
 
+    /// Rows `r0..r0 + t` (t <= TAIL_ROWS, under a vector) of a [`gemm_inner_cols`] product,
+    /// vectorised along C's columns: C(r, j..j + LANES) gathers A(r, p) broadcast times B's
+    /// column p (contiguous along j). Each element is the same chain over the listed inner
+    /// indices in their order as in a tile, and the same write-back, so the same bits.
+    #[inline(always)]
+    #[allow(clippy::too_many_arguments)]
+    unsafe fn inner_tail<S: Simd, I: Inner>(
+        r0: usize,
+        t: usize,
+        n: usize,
+        cols: I,
+        a: *const f32,
+        lda: usize,
+        b: *const f32,
+        ldb: usize,
+        c: *mut f32,
+        ldc: usize,
+        alpha: f32,
+        beta: f32,
+    ) {
+        // SAFETY: the caller's bounds; the register budget is T broadcasts, T x NV accumulators
+        // and one B vector (16 on AVX2).
+        unsafe {
+            let (a, c) = (a.wrapping_add(r0), c.wrapping_add(r0));
+            match t {
+                1 => inner_tail_rows::<S, I, 1, 12>(n, cols, a, lda, b, ldb, c, ldc, alpha, beta),
+                2 => inner_tail_rows::<S, I, 2, 6>(n, cols, a, lda, b, ldb, c, ldc, alpha, beta),
+                3 => inner_tail_rows::<S, I, 3, 4>(n, cols, a, lda, b, ldb, c, ldc, alpha, beta),
+                _ => inner_tail_rows::<S, I, 4, 2>(n, cols, a, lda, b, ldb, c, ldc, alpha, beta),
+            }
+        }
+    }
+
+    /// [`inner_tail`] for T rows, in chunks of NV vectors of C's columns.
+    #[inline(always)]
+    #[allow(clippy::too_many_arguments, clippy::needless_range_loop)]
+    unsafe fn inner_tail_rows<S: Simd, I: Inner, const T: usize, const NV: usize>(
+        n: usize,
+        cols: I,
+        a: *const f32,
+        lda: usize,
+        b: *const f32,
+        ldb: usize,
+        c: *mut f32,
+        ldc: usize,
+        alpha: f32,
+        beta: f32,
+    ) {
+        // SAFETY (whole function): for each listed p, A's T floats at a + p lda and B's n
+        // floats at b + p ldb are in bounds, as are C's T rows of its n columns; masked lanes
+        // (past column n) are never accessed.
+        unsafe {
+            let width = S::LANES * NV;
+            let mut j0 = 0;
+            while j0 < n {
+                let w = (n - j0).min(width);
+                let masks: [S::M; NV] =
+                    std::array::from_fn(|v| S::mask(w.saturating_sub(v * S::LANES).min(S::LANES)));
+                let mut acc = [[S::zero(); NV]; T];
+                let full = w == width;
+                for q in 0..cols.len() {
+                    let p = cols.at(q);
+                    let (ap, bp) = (a.wrapping_add(p * lda), b.wrapping_add(p * ldb + j0));
+                    let x: [S::V; T] = std::array::from_fn(|r| S::splat(*ap.wrapping_add(r)));
+                    for v in 0..NV {
+                        let y = if full {
+                            S::load_full(bp.wrapping_add(S::LANES * v))
+                        } else {
+                            S::load(masks[v], bp.wrapping_add(S::LANES * v))
+                        };
+                        for r in 0..T {
+                            acc[r][v] = S::fmadd(x[r], y, acc[r][v]);
+                        }
+                    }
+                }
+                // Write-back as `store_tile` does it: alpha acc, then + beta old fused.
+                let mut lanes = [0f32; 16];
+                for r in 0..T {
+                    for v in 0..NV {
+                        let jv = j0 + S::LANES * v;
+                        if jv >= j0 + w {
+                            break;
+                        }
+                        S::store(S::mask(S::LANES), lanes.as_mut_ptr(), acc[r][v]);
+                        for (l, &x) in lanes.iter().enumerate().take((j0 + w - jv).min(S::LANES)) {
+                            let cp = c.wrapping_add(r + (jv + l) * ldc);
+                            let y = x * alpha;
+                            *cp = if beta != 0.0 {
+                                (*cp).mul_add(beta, y)
+                            } else {
+                                y
+                            };
+                        }
+                    }
+                }
+                j0 += w;
+            }
+        }
+    }
+
     /// [`gemm_inner_cols`]' blocks: of inner indices, of C's columns (a multiple of every NR
     /// used: 6, 8, 12, 16), and the most row panels (64 rows of AVX2's 16).
     const INNER_BLOCK: usize = 64;
@@ -1255,8 +1355,19 @@ mod blocked {
         // between blocks in `keep` and resumed, so every sum runs in the same order as one
         // sweep (same bits).
         let blocks = cols.len().div_ceil(INNER_BLOCK).max(1);
-        let panels = m.div_ceil(S::PANEL);
+        let mut panels = m.div_ceil(S::PANEL);
         debug_assert!(panels <= PANELS);
+        // A last panel of at most TAIL_ROWS rows (AVX2's 2 at 50 = 48 + 2) would run tiles
+        // of one row vector, 2/8 full, with one broadcast per multiply-add: as slow as a whole
+        // panel. Those rows run along C's columns instead (`inner_tail`), the same chains.
+        let tail = m - (panels - 1) * S::PANEL;
+        if panels > 1 && tail <= TAIL_ROWS && tail < S::LANES && n >= S::LANES {
+            panels -= 1;
+            let r0 = panels * S::PANEL;
+            // SAFETY: rows r0..m of A's listed columns and of C's n columns are in bounds
+            // (checked by the caller), as are B's n floats of each listed column.
+            unsafe { inner_tail::<S, I>(r0, tail, n, cols, a, lda, b, ldb, c, ldc, alpha, beta) };
+        }
         let mut keep: [Parked<S>; PANELS * C_BLOCK] =
             [const { MaybeUninit::uninit() }; PANELS * C_BLOCK];
         let mut j0 = 0;
