@@ -1072,43 +1072,14 @@ mod blocked {
         }
     }
 
-    /// Rows `r0..r0 + t` (t <= TAIL_ROWS, under a vector) of a [`gemm_inner_cols`] product,
-    /// vectorised along C's columns: C(r, j..j + LANES) gathers A(r, p) broadcast times B's
-    /// column p (contiguous along j). Each element is the same chain over the listed inner
-    /// indices in their order as in a tile, and the same write-back, so the same bits.
-    #[inline(always)]
-    #[allow(clippy::too_many_arguments)]
-    unsafe fn inner_tail<S: Simd, I: Inner>(
-        r0: usize,
-        t: usize,
-        n: usize,
-        cols: I,
-        a: *const f32,
-        lda: usize,
-        b: *const f32,
-        ldb: usize,
-        c: *mut f32,
-        ldc: usize,
-        alpha: f32,
-        beta: f32,
-    ) {
-        // SAFETY: the caller's bounds; the register budget is T broadcasts, T x NV accumulators
-        // and one B vector (16 on AVX2).
-        unsafe {
-            let (a, c) = (a.wrapping_add(r0), c.wrapping_add(r0));
-            match t {
-                1 => inner_tail_rows::<S, I, 1, 12>(n, cols, a, lda, b, ldb, c, ldc, alpha, beta),
-                2 => inner_tail_rows::<S, I, 2, 6>(n, cols, a, lda, b, ldb, c, ldc, alpha, beta),
-                3 => inner_tail_rows::<S, I, 3, 4>(n, cols, a, lda, b, ldb, c, ldc, alpha, beta),
-                _ => inner_tail_rows::<S, I, 4, 2>(n, cols, a, lda, b, ldb, c, ldc, alpha, beta),
-            }
-        }
-    }
-
-    /// [`inner_tail`] for T rows, in chunks of NV vectors of C's columns.
+    /// T rows (T <= TAIL_ROWS, under a vector) of a [`gemm_inner_cols`] product, vectorised
+    /// along C's columns in chunks of NV vectors: C(r, j..j + LANES) gathers A(r, p) broadcast
+    /// times B's column p (contiguous along j). Each element is the same chain over the listed
+    /// inner indices in their order as in a tile, and the same write-back, so the same bits.
+    /// The register budget: T broadcasts, T x NV accumulators and one B vector (16 on AVX2).
     #[inline(always)]
     #[allow(clippy::too_many_arguments, clippy::needless_range_loop)]
-    unsafe fn inner_tail_rows<S: Simd, I: Inner, const T: usize, const NV: usize>(
+    unsafe fn inner_tail<S: Simd, I: Inner, const T: usize, const NV: usize>(
         n: usize,
         cols: I,
         a: *const f32,
@@ -1364,9 +1335,17 @@ mod blocked {
         if panels > 1 && tail <= TAIL_ROWS && tail < S::LANES && n >= S::LANES {
             panels -= 1;
             let r0 = panels * S::PANEL;
+            let (a, c) = (a.wrapping_add(r0), c.wrapping_add(r0));
             // SAFETY: rows r0..m of A's listed columns and of C's n columns are in bounds
             // (checked by the caller), as are B's n floats of each listed column.
-            unsafe { inner_tail::<S, I>(r0, tail, n, cols, a, lda, b, ldb, c, ldc, alpha, beta) };
+            unsafe {
+                match tail {
+                    1 => inner_tail::<S, I, 1, 12>(n, cols, a, lda, b, ldb, c, ldc, alpha, beta),
+                    2 => inner_tail::<S, I, 2, 6>(n, cols, a, lda, b, ldb, c, ldc, alpha, beta),
+                    3 => inner_tail::<S, I, 3, 4>(n, cols, a, lda, b, ldb, c, ldc, alpha, beta),
+                    _ => inner_tail::<S, I, 4, 2>(n, cols, a, lda, b, ldb, c, ldc, alpha, beta),
+                }
+            }
         }
         let mut keep: [Parked<S>; PANELS * C_BLOCK] =
             [const { MaybeUninit::uninit() }; PANELS * C_BLOCK];
