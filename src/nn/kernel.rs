@@ -605,6 +605,7 @@ mod simd {
 #[cfg(target_arch = "x86_64")]
 mod blocked {
     use super::simd::Simd;
+    use std::arch::x86_64::*;
     use std::mem::MaybeUninit;
 
     /// Run `$f::<S, V, NR>` for a panel of `$rows` rows (at most `S::PANEL`): V vectors of rows
@@ -831,9 +832,17 @@ mod blocked {
             };
             return;
         }
+        // A last panel of at most TAIL_ROWS rows (AVX2's 2 at 50 = 48 + 2) would run tiles of
+        // one row vector, 2/8 full, with one broadcast per multiply-add: as slow as a whole
+        // panel. When B's columns are contiguous, those rows run along C's columns instead,
+        // from 8 x 8 blocks of B transposed in registers (`tail_rows`), the same chains.
+        let tail = m % S::PANEL;
+        let by_columns =
+            m > S::PANEL && tail <= TAIL_ROWS && rsb == 1 && csb > 0 && n >= 8 && k >= 8;
+        let main = if by_columns { m - tail } else { m };
         let mut i = 0;
-        while i < m {
-            let rows = (m - i).min(S::PANEL);
+        while i < main {
+            let rows = (main - i).min(S::PANEL);
             let (ap, cp) = (a.wrapping_add(i), c.wrapping_add(i));
             // SAFETY: rows i..i + rows are below m; the caller checked the bounds for m x n.
             unsafe {
@@ -842,6 +851,135 @@ mod blocked {
                 )
             }
             i += S::PANEL;
+        }
+        if by_columns && tail > 0 {
+            let (a, c, csb) = (a.wrapping_add(main), c.wrapping_add(main), csb as usize);
+            // SAFETY: rows main..m of A and C, and B's k x n (element (p, j) at b + p + j csb),
+            // are in bounds (the caller's checks); every build here has AVX2 and FMA.
+            unsafe {
+                match tail {
+                    1 => tail_rows::<1>(k, n, a, lda, b, csb, c, ldc, alpha, beta),
+                    2 => tail_rows::<2>(k, n, a, lda, b, csb, c, ldc, alpha, beta),
+                    3 => tail_rows::<3>(k, n, a, lda, b, csb, c, ldc, alpha, beta),
+                    _ => tail_rows::<4>(k, n, a, lda, b, csb, c, ldc, alpha, beta),
+                }
+            }
+        }
+    }
+
+    /// The 8 floats `p0..p0 + 8` of B's columns `j..j + 8` (column l at `b + (j + l) csb`),
+    /// transposed: vector q holds B(p0 + q, j..j + 8). The classic unpack / shuffle / lane
+    /// permute sequence (24 shuffles for 64 floats), AVX (every build here has AVX2).
+    #[inline(always)]
+    unsafe fn load_transposed8(b: *const f32, csb: usize, p0: usize, j: usize) -> [__m256; 8] {
+        // SAFETY: the caller guarantees the 8 floats at b + (j + l) csb + p0 are in bounds for
+        // l < 8, and that AVX is available.
+        unsafe {
+            let r: [__m256; 8] =
+                std::array::from_fn(|l| _mm256_loadu_ps(b.wrapping_add((j + l) * csb + p0)));
+            let t0 = _mm256_unpacklo_ps(r[0], r[1]);
+            let t1 = _mm256_unpackhi_ps(r[0], r[1]);
+            let t2 = _mm256_unpacklo_ps(r[2], r[3]);
+            let t3 = _mm256_unpackhi_ps(r[2], r[3]);
+            let t4 = _mm256_unpacklo_ps(r[4], r[5]);
+            let t5 = _mm256_unpackhi_ps(r[4], r[5]);
+            let t6 = _mm256_unpacklo_ps(r[6], r[7]);
+            let t7 = _mm256_unpackhi_ps(r[6], r[7]);
+            let u0 = _mm256_shuffle_ps::<0x44>(t0, t2);
+            let u1 = _mm256_shuffle_ps::<0xEE>(t0, t2);
+            let u2 = _mm256_shuffle_ps::<0x44>(t1, t3);
+            let u3 = _mm256_shuffle_ps::<0xEE>(t1, t3);
+            let u4 = _mm256_shuffle_ps::<0x44>(t4, t6);
+            let u5 = _mm256_shuffle_ps::<0xEE>(t4, t6);
+            let u6 = _mm256_shuffle_ps::<0x44>(t5, t7);
+            let u7 = _mm256_shuffle_ps::<0xEE>(t5, t7);
+            [
+                _mm256_permute2f128_ps::<0x20>(u0, u4),
+                _mm256_permute2f128_ps::<0x20>(u1, u5),
+                _mm256_permute2f128_ps::<0x20>(u2, u6),
+                _mm256_permute2f128_ps::<0x20>(u3, u7),
+                _mm256_permute2f128_ps::<0x31>(u0, u4),
+                _mm256_permute2f128_ps::<0x31>(u1, u5),
+                _mm256_permute2f128_ps::<0x31>(u2, u6),
+                _mm256_permute2f128_ps::<0x31>(u3, u7),
+            ]
+        }
+    }
+
+    /// T rows (T <= TAIL_ROWS) of a product with B's columns contiguous, vectorised along C's
+    /// columns 8 at a time: C(r, j..j + 8) gathers A(r, p) broadcast times B(p, j..j + 8),
+    /// taken from 8 x 8 blocks of B transposed in registers (the last k % 8 inner indices
+    /// gathered one by one), the columns past a multiple of 8 as scalar chains. Each element is
+    /// the same chain over p in order as in a tile, and the same write-back, so the same bits.
+    #[inline(always)]
+    #[allow(clippy::too_many_arguments, clippy::needless_range_loop)]
+    unsafe fn tail_rows<const T: usize>(
+        k: usize,
+        n: usize,
+        a: *const f32,
+        lda: usize,
+        b: *const f32,
+        csb: usize,
+        c: *mut f32,
+        ldc: usize,
+        alpha: f32,
+        beta: f32,
+    ) {
+        // SAFETY (whole function): A's T x k at a (column p at a + p lda), B's k x n (column j
+        // at b + j csb) and C's T x n (column j at c + j ldc) are in bounds; AVX2 and FMA are
+        // available (the caller's build).
+        unsafe {
+            let out = |r: usize, j: usize, acc: f32| {
+                let cp = c.wrapping_add(r + j * ldc);
+                let y = acc * alpha;
+                *cp = if beta != 0.0 {
+                    (*cp).mul_add(beta, y)
+                } else {
+                    y
+                };
+            };
+            let blocks = k / 8;
+            let mut j = 0;
+            while j + 8 <= n {
+                let mut acc = [_mm256_setzero_ps(); T];
+                for q0 in 0..blocks {
+                    let rows = load_transposed8(b, csb, 8 * q0, j);
+                    for (q, &y) in rows.iter().enumerate() {
+                        let ap = a.wrapping_add((8 * q0 + q) * lda);
+                        for r in 0..T {
+                            acc[r] =
+                                _mm256_fmadd_ps(_mm256_set1_ps(*ap.wrapping_add(r)), y, acc[r]);
+                        }
+                    }
+                }
+                for p in 8 * blocks..k {
+                    let bp = b.wrapping_add(j * csb + p);
+                    let y: [f32; 8] = std::array::from_fn(|l| *bp.wrapping_add(l * csb));
+                    let y = _mm256_loadu_ps(y.as_ptr());
+                    let ap = a.wrapping_add(p * lda);
+                    for r in 0..T {
+                        acc[r] = _mm256_fmadd_ps(_mm256_set1_ps(*ap.wrapping_add(r)), y, acc[r]);
+                    }
+                }
+                let mut lanes = [0f32; 8];
+                for r in 0..T {
+                    _mm256_storeu_ps(lanes.as_mut_ptr(), acc[r]);
+                    for (l, &x) in lanes.iter().enumerate() {
+                        out(r, j + l, x);
+                    }
+                }
+                j += 8;
+            }
+            for j in j..n {
+                for r in 0..T {
+                    let mut acc = 0f32;
+                    for p in 0..k {
+                        acc = (*a.wrapping_add(r + p * lda))
+                            .mul_add(*b.wrapping_add(j * csb + p), acc);
+                    }
+                    out(r, j, acc);
+                }
+            }
         }
     }
 
