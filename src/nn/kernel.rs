@@ -656,6 +656,21 @@ mod blocked {
         std::array::from_fn(|v| unsafe { S::mask(rows.saturating_sub(S::LANES * v).min(S::LANES)) })
     }
 
+    /// One element's write-back, as [`store_tile`] does it lane by lane: `alpha acc`, then
+    /// `+ beta old` fused (old not read when beta = 0).
+    #[inline(always)]
+    unsafe fn store_one(cp: *mut f32, acc: f32, alpha: f32, beta: f32) {
+        let y = acc * alpha;
+        // SAFETY: the caller guarantees cp is in bounds.
+        unsafe {
+            *cp = if beta != 0.0 {
+                (*cp).mul_add(beta, y)
+            } else {
+                y
+            }
+        };
+    }
+
     /// A finished tile's write-back, shared by the three tile shapes: column j of C (at
     /// `col(j)`, unmasked lanes) becomes `alpha acc[.][j] + beta C` (C not read when beta = 0).
     #[inline(always)]
@@ -930,13 +945,7 @@ mod blocked {
         // available (the caller's build).
         unsafe {
             let out = |r: usize, j: usize, acc: f32| {
-                let cp = c.wrapping_add(r + j * ldc);
-                let y = acc * alpha;
-                *cp = if beta != 0.0 {
-                    (*cp).mul_add(beta, y)
-                } else {
-                    y
-                };
+                store_one(c.wrapping_add(r + j * ldc), acc, alpha, beta)
             };
             let blocks = k / 8;
             let mut j = 0;
@@ -1266,13 +1275,7 @@ mod blocked {
                         }
                         S::store(S::mask(S::LANES), lanes.as_mut_ptr(), acc[r][v]);
                         for (l, &x) in lanes.iter().enumerate().take((j0 + w - jv).min(S::LANES)) {
-                            let cp = c.wrapping_add(r + (jv + l) * ldc);
-                            let y = x * alpha;
-                            *cp = if beta != 0.0 {
-                                (*cp).mul_add(beta, y)
-                            } else {
-                                y
-                            };
+                            store_one(c.wrapping_add(r + (jv + l) * ldc), x, alpha, beta);
                         }
                     }
                 }
