@@ -650,10 +650,20 @@ mod blocked {
     }
 
     /// The lane masks of a panel's `rows` rows, one per vector (up to 4).
+    ///
+    /// A plain loop, not `std::array::from_fn`: the closure of `from_fn` was compiled out of
+    /// line, without the caller's target features, so its intrinsics became function calls
+    /// (1.9 % of a CommNet-LSTM update, most of it from `gemm_inner_cols`' many panels).
     #[inline(always)]
     unsafe fn row_masks<S: Simd>(rows: usize) -> [S::M; 4] {
         // SAFETY: `mask` only builds a register value.
-        std::array::from_fn(|v| unsafe { S::mask(rows.saturating_sub(S::LANES * v).min(S::LANES)) })
+        unsafe {
+            let mut m = [S::mask(0); 4];
+            for (v, m) in m.iter_mut().enumerate() {
+                *m = S::mask(rows.saturating_sub(S::LANES * v).min(S::LANES));
+            }
+            m
+        }
     }
 
     /// One element's write-back, as [`store_tile`] does it lane by lane: `alpha acc`, then
