@@ -16,7 +16,10 @@
 use super::kernel::{self, wide_fn};
 use super::lstm_cell;
 use super::params::{ParamId, Params};
-use super::tensor::{Mat, fast_sigmoid, fast_tanh, gemm, gemm_cols, gemm_inner_cols, reshape};
+use super::tensor::{
+    Mat, fast_sigmoid, fast_tanh, gemm, gemm_cols, gemm_inner_cols, gemm_tn, kernel_transposes,
+    reshape,
+};
 
 /// A node of the tape.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
@@ -624,8 +627,9 @@ struct Sink<'s> {
     defer_w: bool,
     /// Index of the node being differentiated (the LSTM cell reads its h neighbour's gradient).
     self_index: usize,
-    /// `hear_linear`'s class matrices and scratch.
+    /// `hear_linear`'s class matrices and the parameters' transposes, with their keys.
     hear_mats: &'s [Mat],
+    hear_keys: &'s [(u32, u32, u32)],
     hear_tmp: &'s mut [Mat; 5],
     live_cols: &'s mut Vec<u32>,
     quiet: &'s mut (u32, Vec<bool>),
@@ -639,7 +643,14 @@ struct Sink<'s> {
     lowest: usize,
 }
 
-impl Sink<'_> {
+impl<'s> Sink<'s> {
+    /// The pass's cached transpose of `w` ([`Graph::transposed`]), if one was made.
+    fn transpose_of(&self, w: Var) -> Option<&'s Mat> {
+        let key = (w.0, w.0, u32::MAX);
+        let i = self.hear_keys.iter().position(|&k| k == key)?;
+        Some(&self.hear_mats[2 * i + 1])
+    }
+
     /// Whether `v` takes a gradient in this pass (see [`Sink::get`]).
     fn wants(&self, v: Var) -> bool {
         let n = &self.nodes[v.index()];
@@ -1246,6 +1257,13 @@ impl<'a> Graph<'a> {
             || self.needs(w)
             || b.is_some_and(|b| self.needs(b))
             || base.is_some_and(|c| self.needs(c));
+        // W^T for the backward's input gradient, made once per pass (`gemm_tn`).
+        if self.needs(x)
+            && matches!(self.tape.nodes[w.index()].op, Op::Param(_))
+            && kernel_transposes(in_dim, out_dim)
+        {
+            self.transposed(w);
+        }
         let (v, mut out) = self.push(Op::Linear { x, w, b, base }, out_dim, n, ng);
         if let Some(base) = base {
             let t = &mut *self.tape;
@@ -2240,6 +2258,7 @@ impl<'a> Graph<'a> {
             defer_w,
             self_index: i,
             hear_mats: &t.hear_mats,
+            hear_keys: &t.hear_keys,
             hear_tmp: &mut t.hear_tmp,
             live_cols: &mut t.live_cols,
             quiet: &mut t.quiet,
@@ -2371,8 +2390,13 @@ fn linear_backward(
     {
         gemm(dw, 1.0, g, false, xv, true, if first { 0.0 } else { 1.0 });
     }
+    let wt = sink.transpose_of(w);
     if let Some((dx, first)) = sink.get(x) {
-        gemm(dx, 1.0, wv, true, g, false, if first { 0.0 } else { 1.0 });
+        let beta = if first { 0.0 } else { 1.0 };
+        match wt {
+            Some(wt) => gemm_tn(dx, 1.0, wv, wt, g, beta),
+            None => gemm(dx, 1.0, wv, true, g, false, beta),
+        }
     }
     if let Some(b) = b
         && let Some((db, first)) = sink.get(b)

@@ -227,7 +227,7 @@ fn gemm_fast(
     if !ta {
         return run(a.as_slice());
     }
-    if m * k > 1 << 16 {
+    if !kernel_transposes(m, k) {
         return false; // a large A: transposing it would cost what packing does
     }
     thread_local! {
@@ -245,6 +245,27 @@ fn gemm_fast(
         }
         run(at)
     })
+}
+
+/// Whether `gemm` forms `a^T b` (`a` k x m) by transposing `a` into a buffer and running the
+/// kernel on it: then [`gemm_tn`] can be handed that transpose, made once.
+pub(crate) fn kernel_transposes(m: usize, k: usize) -> bool {
+    super::kernel::suits(m, k) && m * k <= 1 << 16
+}
+
+/// `c = alpha a^T b + beta c`, with `at` holding `a^T` (m x k): what `gemm(c, alpha, a, true, b,
+/// false, beta)` gives, bit for bit, but where that call would transpose `a` anew each time,
+/// this one reads the caller's copy. Why: a linear layer's input gradient `W^T g` runs once per
+/// step and pass, and transposing the 50 x 50 W each time was 1.6 % of a CommNet-MLP update;
+/// the tape transposes each parameter once per forward pass instead.
+pub fn gemm_tn(c: &mut Mat, alpha: f32, a: &Mat, at: &Mat, b: &Mat, beta: f32) {
+    let (m, k) = (a.ncols(), a.nrows());
+    assert_eq!(at.shape(), (m, k), "gemm_tn: at is not a's transpose");
+    if kernel_transposes(m, k) {
+        gemm(c, alpha, at, false, b, false, beta)
+    } else {
+        gemm(c, alpha, a, true, b, false, beta)
+    }
 }
 
 /// Outputs with at most this many rows (an action head's 1-3) take [`small_rows_gradient`].
@@ -399,6 +420,31 @@ mod tests {
                     gemm(&mut c, 2.0, &a, ta, &b, tb, 1.0);
                     assert!((&c - &want * 3.0).abs().max() < 1e-4);
                 }
+            }
+        }
+    }
+
+    /// `gemm_tn` with a ready transpose gives `gemm`'s `a^T b` bit for bit, on the kernel's
+    /// shapes (a hop's 50 x 50, the LSTM's 200 x 50, a head's 2 x 50) and past them (a large
+    /// A that `gemm` hands to matrixmultiply), for beta 0 and 1.
+    #[test]
+    fn gemm_tn_equals_gemm_with_a_transposed() {
+        for &(k, m, n) in &[(50, 50, 37), (200, 50, 61), (2, 50, 40), (300, 300, 9)] {
+            let a = Mat::from_fn(k, m, |i, j| ((i * 7 + j * 3) % 13) as f32 * 0.07 - 0.4);
+            let b = Mat::from_fn(k, n, |i, j| ((i + 5 * j) % 11) as f32 * 0.05 - 0.25);
+            let at = a.transpose();
+            for beta in [0.0, 1.0] {
+                let c0 = Mat::from_fn(m, n, |i, j| (i as f32 - j as f32) * 0.01);
+                let (mut want, mut got) = (c0.clone(), c0.clone());
+                gemm(&mut want, 1.0, &a, true, &b, false, beta);
+                gemm_tn(&mut got, 1.0, &a, &at, &b, beta);
+                let same = want
+                    .iter()
+                    .zip(got.iter())
+                    .all(|(x, y)| x.to_bits() == y.to_bits());
+                assert!(same, "k{k} m{m} n{n} beta {beta}");
+                let exact = naive(&a, true, &b, false) + &c0 * beta;
+                assert!((&got - exact).amax() < 1e-3, "k{k} m{m} n{n} beta {beta}");
             }
         }
     }
