@@ -1,7 +1,7 @@
 //! Principal component analysis of recorded vectors (paper Fig. 3 left/right, Fig. 4).
 //!
-//! The fit is `linfa-reduction`'s `Pca` (the design card's choice), reached only through
-//! [`pca`], which first catches the inputs that crate mishandles (rust-stack-notes 1.1): no
+//! The fit is `linfa-reduction`'s `Pca` (the crate the analysis is built on), reached only through
+//! [`pca`], which first catches the inputs that crate mishandles (decisions §7.4): no
 //! samples or no variance (all-silent messages at initialisation return an empty or NaN ratio),
 //! and data of numerical rank <= k (its LOBPCG panics on rank-1 data). Those go to the exact
 //! eigen-decomposition of the covariance ([`eigen_pca`], nalgebra's `SymmetricEigen`), which is

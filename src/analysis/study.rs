@@ -10,7 +10,7 @@
 //!
 //! A message recorded at step t is heard at step t by the cars listed in their `hears` (for the
 //! recurrent modules it was computed from h_{t-1}, arriving one step late as in the original
-//! code, notes 3.2); "what the listeners did next" is their action at that step.
+//! code, original-code §4.2); "what the listeners did next" is their action at that step.
 
 use super::cluster::{ClusterChoice, Clustering, cluster};
 use super::pca::{Points, Projection, pca};
@@ -18,7 +18,8 @@ use super::record::EpisodeRecord;
 use serde::{Deserialize, Serialize};
 
 /// A vector counts as near-silent when its norm is below this fraction of the largest norm of
-/// its kind in the study (the "norm below 10% of the largest").
+/// its kind in the study (a fixed threshold, so that the paper's "most messages are silent"
+/// becomes a share that can be measured; decisions §3).
 pub const SILENT_FRACTION: f32 = 0.1;
 
 /// Head-0 action value that means "brake" on the traffic junction.

@@ -1,9 +1,10 @@
 //! `commnet bench`: figures a reader can compare across machines and commits.
 //!
-//! 1. Model forward+backward of CommNet-MLP on the shapes of rust-stack-notes 2.1 (288 episodes
-//!    x 10 agents, hidden 50, input 100, K = 2 exchanges), on 1 and 2 threads, as agent-rows per
-//!    second and milliseconds per step, with the ratio to the hand-fused nalgebra figures the
-//!    notes measured on this machine kind (4.25 ms on 1 thread, 2.27 ms on 2).
+//! 1. Model forward+backward of CommNet-MLP on the reference network's shapes (288 episodes
+//!    x 10 agents, hidden 50, input 100, K = 2 exchanges; decisions §7.1), on 1 and 2 threads,
+//!    as agent-rows per second and milliseconds per step, with the ratio to the hand-fused
+//!    nalgebra step that chose the design (4.25 ms on 1 thread, 2.27 ms on 2, on the AVX-512
+//!    Xeon; decisions §7.1).
 //! 2. The plain product rate of the same shapes, ours against matrixmultiply's.
 //! 3. End-to-end training throughput (environment, forward, backward, update) per preset.
 
@@ -77,7 +78,7 @@ struct ShardInput {
 fn shard_input(episodes: usize) -> ShardInput {
     let n = episodes * J;
     // Every one of the 100 input words active: the embedding bag then costs what the dense
-    // 100-d input of the notes' benchmark costs.
+    // 100-d input of the reference network costs.
     let mut offsets = vec![0u32];
     let mut idx = Vec::with_capacity(n * INPUT);
     for _ in 0..n {
@@ -100,7 +101,7 @@ fn shard_input(episodes: usize) -> ShardInput {
     }
 }
 
-/// Our CommNet-MLP controller (3 passes) on the notes' shapes, seeded.
+/// Our CommNet-MLP controller (3 passes) on the reference network's shapes, seeded.
 fn bench_controller() -> Result<Controller> {
     let cfg = ModelConfig {
         hidden: D,
@@ -136,7 +137,7 @@ fn fwd_bwd(model: &Controller, tape: &mut Tape, scratch: &mut Scratch, s: &Shard
     g.backward_from(&[pg, bl], 0);
 }
 
-/// The notes' benchmark network (rust-stack-notes 2.1) written on the tape:
+/// The reference network (decisions §7.1) written on the tape:
 /// h0 = tanh(E x + b), then K = 2 times h = tanh(H_k h + C_k mean_others(h) + b_k), a 2-action
 /// head and a value head, REINFORCE-style loss. Dense 100-d input, like the hand-fused code.
 struct NotesNet {
@@ -550,7 +551,7 @@ pub fn run(a: &BenchArgs) -> Result<()> {
         "== training throughput, traffic junction, B = 288 (alive agents only in agent-steps; columns: those the network evaluated, per slot)"
     );
     let updates = if a.quick { 2 } else { 10 };
-    // The LSTM twice: with the code's truncated BPTT (the preset, notes 4.3: each step crossed
+    // The LSTM twice: with the code's truncated BPTT (the preset, original-code §5.3: each step crossed
     // by 2-3 backward passes) and with full BPTT (the paper's text, one pass per episode), so a
     // reader can set either against re-implementations that use one or the other.
     for (preset, full_bptt) in [
@@ -642,7 +643,7 @@ fn measure(tr: &mut Trainer, updates: usize) -> Result<Throughput> {
 mod tests {
     use super::*;
 
-    /// The reference computes the same function as the tape version of the notes' network:
+    /// The reference computes the same function as the tape version of the reference network:
     /// equal loss and gradients (to f32 summation order), so timing one against the other
     /// compares like with like. Small batch: 6 episodes x 10 agents.
     #[test]

@@ -1,15 +1,15 @@
-//! The hand-fused reference of rust-stack-notes 2.1, re-implemented here so that `commnet bench`
-//! measures the autodiff's ratio to it on the same machine at the same moment (this VM's
-//! matmul rate varies by up to 2x between runs, so a ratio to the notes' 4.25 ms alone says
-//! little).
+//! The hand-fused nalgebra step against which the tape was chosen (decisions §7.1),
+//! re-implemented here so that `commnet bench` measures the autodiff's ratio to it on the same
+//! machine at the same moment (a VM's matmul rate can vary by 2x between runs, so a ratio to a
+//! figure timed elsewhere, such as its 4.25 ms, says little).
 //!
-//! Exactly the notes' network and layout: N = B J rows (agents as rows, so each feature column is
+//! Exactly that network and layout: N = B J rows (agents as rows, so each feature column is
 //! contiguous over agents), `h0 = tanh(x E + b_e)`, K = 2 times
 //! `h = tanh(h H_k + mean_others(h) C_k + b_k)`, a 2-action head and a value head with the loss
-//! REINFORCE-style `sum adv logsoftmax(logits)[a] + sum w (v - ret)^2` (the notes scale both by
+//! REINFORCE-style `sum adv logsoftmax(logits)[a] + sum w (v - ret)^2` (the original scales both by
 //! 1/N; here `adv` and `w` carry the scale, as in the tape version). Forward and backward are
 //! written by hand on preallocated buffers, every product a direct `matrixmultiply::sgemm` (as
-//! the notes' code), tanh the rational one. Its gradients are checked against the tape's in
+//! the original), tanh the rational one. Its gradients are checked against the tape's in
 //! `tests::reference_gradients_match_the_tape`.
 #![allow(unsafe_code)]
 
@@ -60,7 +60,7 @@ pub(super) fn mm(c: &mut Mat, a: &Mat, ta: bool, b: &Mat, tb: bool, acc: bool) {
     }
 }
 
-/// Parameters in the notes' orientation (input x output) and their gradients.
+/// Parameters in the original's orientation (input x output) and their gradients.
 pub struct Reference {
     pub j: usize,
     pub x: Mat,

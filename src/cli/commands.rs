@@ -133,7 +133,7 @@ pub fn eval(dir: &Path, a: &EvalArgs) -> Result<()> {
         },
         start.elapsed().as_secs_f64()
     );
-    // The two lever metrics differ (notes 6, point 20); for traffic both are the success rate.
+    // The two lever metrics differ (original-code §7.20); for traffic both are the success rate.
     if matches!(s.trainer.cfg.task, TaskConfig::Levers(_)) {
         println!(
             "  score        {:.4}   ((distinct-1)/(m-1), the code's Table 1 metric)",

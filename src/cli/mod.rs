@@ -149,7 +149,7 @@ pub struct BenchArgs {
     /// Shorter measurement (for a smoke run).
     #[arg(long)]
     pub quick: bool,
-    /// Run only N single-threaded forward+backward steps of the notes' network (for callgrind).
+    /// Run only N single-threaded forward+backward steps of the reference network (for callgrind).
     #[arg(long, hide = true, value_name = "N")]
     pub autodiff_only: Option<usize>,
     /// Run only N single-threaded forward+backward steps of our Controller (for callgrind).

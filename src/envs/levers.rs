@@ -1,4 +1,4 @@
-//! Lever pulling (paper section 4.2, notes 2.1): m agents drawn from a pool of N see only their
+//! Lever pulling (paper section 4.2, original-code §3.1): m agents drawn from a pool of N see only their
 //! own ID and must each pull a different one of m levers, in a single round.
 
 use super::render::{CellStyle, TextGrid};
@@ -85,7 +85,7 @@ impl Levers {
     }
 
     /// The agents' IDs (0-based), drawn independently *with replacement* as in the code's
-    /// `make_batch` (notes 2.1), so a game can hold the same ID twice.
+    /// `make_batch` (original-code §3.1), so a game can hold the same ID twice.
     pub fn ids(&self) -> &[u32] {
         &self.ids
     }
@@ -96,7 +96,7 @@ impl Levers {
     }
 
     /// The supervised target of each agent: its rank by ID among the game's agents (smallest ID
-    /// pulls lever 0; ties follow a stable sort, notes 2.1), capped at m - 1.
+    /// pulls lever 0; ties follow a stable sort, original-code §3.1), capped at m - 1.
     pub fn targets(&self, out: &mut Vec<u32>) {
         out.clear();
         out.resize(self.ids.len(), 0);
@@ -117,7 +117,7 @@ impl Levers {
         seen.iter().filter(|&&s| s).count()
     }
 
-    /// The original code's score, (distinct - 1) / (m - 1): what Table 1 reports (notes 2.1).
+    /// The original code's score, (distinct - 1) / (m - 1): what Table 1 reports (original-code §3.1).
     pub fn code_score(&self) -> f64 {
         (self.distinct() as f64 - 1.0).max(0.0) / (self.cfg.levers as f64 - 1.0)
     }
@@ -156,7 +156,7 @@ impl Env for Levers {
         None
     }
 
-    /// Every agent receives the same reward (distinct - 1) / (m - 1) (notes 2.1 `get_reward`).
+    /// Every agent receives the same reward (distinct - 1) / (m - 1) (original-code §3.1 `get_reward`).
     fn step(&mut self, actions: &[usize], rewards: &mut [f32]) -> bool {
         self.pulled.copy_from_slice(&actions[..self.cfg.agents]);
         let r = self.code_score() as f32;
@@ -256,7 +256,7 @@ mod tests {
 
     #[test]
     fn random_play_scores_chance() {
-        // Chance on the code's metric is 0.590 (notes 2.1): E[distinct] = 5 (1 - (4/5)^5) = 3.3616.
+        // Chance on the code's metric is 0.590 (original-code §3.1): E[distinct] = 5 (1 - (4/5)^5) = 3.3616.
         let mut g = Levers::new(LeversConfig::default());
         let mut rng = SmallRng::seed_from_u64(1);
         let (mut code, mut paper) = (0.0, 0.0);

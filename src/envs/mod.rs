@@ -5,7 +5,7 @@
 //! given to [`Env::reset`] and of the actions it receives.
 //!
 //! Observations are *sparse*: the list of active input indices of one agent (one-hot words over a
-//! vocabulary, see original-code-notes section 1). The model's encoder consumes them as an
+//! vocabulary, see original-code §2). The model's encoder consumes them as an
 //! embedding bag, which equals multiplying the binary vector but is far cheaper.
 
 pub mod levers;
@@ -27,7 +27,7 @@ pub struct EnvSpec {
 
 /// A multi-agent environment with a fixed number of slots.
 ///
-/// The step protocol mirrors the original code's `train_batch` loop (notes 4.1): read the active
+/// The step protocol mirrors the original code's `train_batch` loop (original-code §5.1): read the active
 /// mask and observations, act, then the environment updates and returns per-slot rewards for the
 /// slots that were active at the start of the step.
 pub trait Env: Send {
@@ -51,7 +51,7 @@ pub trait Env: Send {
     }
     /// Whether the episode counts as a success (traffic: no collision; levers: all distinct).
     fn success(&self) -> bool;
-    /// Set the curriculum hardness h in [0, 1] (notes 4.6); a no-op for tasks without one.
+    /// Set the curriculum hardness h in [0, 1] (original-code §5.6); a no-op for tasks without one.
     fn set_curriculum(&mut self, _h: f64) {}
     /// The task's headline score of the finished episode (levers: the code's
     /// (distinct - 1)/(m - 1); by default 1 for a success, 0 otherwise).

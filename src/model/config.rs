@@ -37,10 +37,10 @@ pub enum ModuleKind {
 pub enum MlpCell {
     /// `h' = sigma(E x + W h + mean(C h + b_C))`: one layer, the encoder term re-added every hop
     /// as the skip connection of Eq. (4), the message matrix C on the sender side (the traffic
-    /// and combat code, notes 3.1-3.2).
+    /// and combat code, original-code §4.1-§4.2).
     Linear,
     /// `h' = F([h0; h; c])` with F a `depth`-layer ReLU net (3d -> 3d ... -> d, linear output)
-    /// and c the raw mean of the others' h (the lever code, notes 3.4).
+    /// and c the raw mean of the others' h (the lever code, original-code §4.6).
     Deep { depth: usize },
 }
 
@@ -57,9 +57,9 @@ pub enum Nonlin {
 #[serde(rename_all = "snake_case")]
 pub enum Init {
     /// Every parameter from N(0, init_std^2), biases included (the paper; the traffic and combat
-    /// code, notes 3.3).
+    /// code, original-code §4.5).
     Normal,
-    /// Torch's defaults, as the lever code ran (notes 3.4): linear layers uniform in
+    /// Torch's defaults, as the lever code ran (original-code §4.6): linear layers uniform in
     /// +-1/sqrt(fan_in), the lookup table N(0, 1).
     TorchDefault,
 }
@@ -73,7 +73,7 @@ pub struct ModelConfig {
     /// Hidden size d (50 in the paper's games, 64 in the lever replication script).
     pub hidden: usize,
     /// MLP passes per step (`--nhop`). nhop passes give nhop - 1 real exchanges because the first
-    /// pass receives zero communication (notes 3.2). Default 3 = the paper's K = 2 exchanges.
+    /// pass receives zero communication (original-code §4.2). Default 3 = the paper's K = 2 exchanges.
     pub hops: usize,
     /// Share f^i across hops (`--unshare_hops false` in the code; the paper's f^i suggests not).
     pub share_hops: bool,

@@ -4,7 +4,7 @@
 //! One forward call is one environment step. Columns are agents; which columns a call holds
 //! (only the alive agents, or every slot) is the caller's choice, told by
 //! [`Controller::needs_all_slots`]: the feed-forward CommNet can skip dead agents entirely, while
-//! recurrent modules keep evolving the state of inactive slots (notes 3.2, point 5) and the
+//! recurrent modules keep evolving the state of inactive slots (original-code §4.3) and the
 //! fully-connected baseline has a fixed slot order.
 
 use super::config::{Init, MlpCell, ModelKind, ModelSpec, ModuleKind, Nonlin};
@@ -19,7 +19,7 @@ pub struct StepBatch<'a> {
     /// Slot index of each column (used by the fully-connected baseline's per-slot weights).
     pub slots: &'a [u32],
     /// Who hears whom. For MLP modules, this step's graph; for recurrent modules the previous
-    /// step's (the message arrives one step late, notes 3.2 "Timing").
+    /// step's (the message arrives one step late, original-code §4.2).
     pub graph: &'a CommGraph,
     /// Number of episodes; with every slot present the columns are `episodes x n_slots`.
     pub episodes: usize,
@@ -89,7 +89,7 @@ pub struct Controller {
 }
 
 impl Controller {
-    /// Build and initialise every parameter from N(0, init_std^2) (notes 3.3).
+    /// Build and initialise every parameter from N(0, init_std^2) (original-code §4.5).
     pub fn new(spec: ModelSpec, rng: &mut impl Rng) -> Self {
         let cfg = &spec.cfg;
         let task = &spec.task;
@@ -320,7 +320,7 @@ impl Controller {
     /// without continuous communication). CommNet: the mean over its neighbours in `b.graph` of
     /// the message C h + b_C, formed on the sender side (MLP/RNN: the bias vanishes without
     /// neighbours); the LSTM's C mean(h) + b_C, formed after the mean (the bias is always
-    /// there, notes 3.2), is [`Graph::hear_linear`] in `step`. Fully-connected: T applied to
+    /// there, original-code §4.2), is [`Graph::hear_linear`] in `step`. Fully-connected: T applied to
     /// the episode's concatenated state.
     /// `pre` plus what this hop hears from the others' `h` (nothing for the independent model).
     /// `pre` may be consumed (its buffer reused): the caller reads only the result.
@@ -477,7 +477,7 @@ impl Controller {
                 let (w, wb) = (g.param(w), g.param(wb));
                 // ex is read here only, so the products go into its buffer.
                 let mut pre = match m.c {
-                    // The LSTM's C acts after the mean (notes 3.2): E x + W h + C mean(h) in
+                    // The LSTM's C acts after the mean (original-code §4.2): E x + W h + C mean(h) in
                     // one op, one product per column on the broadcast graph.
                     Some((c, cb)) if lstm => {
                         messages.push(h_prev);
@@ -528,7 +528,7 @@ impl Controller {
         }
     }
 
-    /// The lever model's deep cell (notes 3.4): state [h0, h, c] with h = c = 0 at the start,
+    /// The lever model's deep cell (original-code §4.6): state [h0, h, c] with h = c = 0 at the start,
     /// f^i a ReLU net on the concatenation, c the raw mean of the others' h between passes.
     fn deep_forward(
         &self,

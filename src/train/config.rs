@@ -39,9 +39,9 @@ pub enum Method {
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case", tag = "type")]
 pub enum BaselineConfig {
-    /// The model's extra head B h, trained with weight `alpha` (paper Appendix A, notes 4.2).
+    /// The model's extra head B h, trained with weight `alpha` (paper Appendix A, original-code §5.2).
     Learned,
-    /// A scalar moving average b <- decay b + (1 - decay) mean(R), from 0 (the lever code, notes 4.7).
+    /// A scalar moving average b <- decay b + (1 - decay) mean(R), from 0 (the lever code, original-code §5.7).
     MovingAverage { decay: f32 },
 }
 
@@ -50,7 +50,7 @@ pub enum BaselineConfig {
 #[serde(rename_all = "snake_case")]
 pub enum ReturnMode {
     /// The code's cooperative averaging: the mean over all N_max slots of the slots' undiscounted
-    /// reward-to-go (notes 4.2), i.e. the paper's r(t) divided by N_max.
+    /// reward-to-go (original-code §5.2), i.e. the paper's r(t) divided by N_max.
     SlotMean,
     /// The paper's Eq. (6) literally: the sum over the team of the reward-to-go.
     TeamSum,
@@ -60,9 +60,9 @@ pub enum ReturnMode {
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum LossScale {
-    /// Divide by the number of episodes in the update (traffic and combat code, notes 4.4).
+    /// Divide by the number of episodes in the update (traffic and combat code, original-code §5.4).
     PerEpisode,
-    /// No division (the lever code sums over batch x agents, notes 4.7).
+    /// No division (the lever code sums over batch x agents, original-code §5.7).
     Sum,
 }
 
@@ -70,7 +70,7 @@ pub enum LossScale {
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case", tag = "type", deny_unknown_fields)]
 pub enum OptimizerConfig {
-    /// Torch RMSProp (notes 4.4): defaults lr 0.003, decay 0.97, eps 1e-8.
+    /// Torch RMSProp (original-code §5.4): defaults lr 0.003, decay 0.97, eps 1e-8.
     RmsProp { lr: f32, decay: f32, eps: f32 },
     /// Adam with bias correction.
     Adam {
@@ -79,11 +79,11 @@ pub enum OptimizerConfig {
         beta2: f32,
         eps: f32,
     },
-    /// Plain SGD with the lever code's annealing lr A / (s - 1 + A) and floor 1e-5 lr (notes 4.7).
+    /// Plain SGD with the lever code's annealing lr A / (s - 1 + A) and floor 1e-5 lr (original-code §5.7).
     Sgd { lr: f32, anneal: f32 },
 }
 
-/// Curriculum: hardness h rises linearly from 0 at `start_epoch` to 1 at `end_epoch` (notes 4.6).
+/// Curriculum: hardness h rises linearly from 0 at `start_epoch` to 1 at `end_epoch` (original-code §5.6).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Curriculum {
@@ -107,7 +107,7 @@ impl Curriculum {
 #[serde(rename_all = "snake_case", tag = "type", deny_unknown_fields)]
 pub enum Bptt {
     Full,
-    /// The code's truncated BPTT (notes 4.3): losses in chunks of `chunk` steps from the end, each
+    /// The code's truncated BPTT (original-code §5.3): losses in chunks of `chunk` steps from the end, each
     /// backpropagated from the chunk's last step down to `window` steps before it (`--unroll`;
     /// `window + 1` steps per pass, 40 down to 30 for the last chunk).
     Truncated {
@@ -120,15 +120,15 @@ pub enum Bptt {
 #[serde(deny_unknown_fields, default)]
 pub struct TrainConfig {
     pub method: Method,
-    /// Episodes per update (288 = 18 workers x 16 in the code, notes 4.5).
+    /// Episodes per update (288 = 18 workers x 16 in the code, original-code §5.5).
     pub episodes_per_update: usize,
     /// Episodes per shard, the unit of work a thread takes (the update's episodes are cut into
     /// `ceil(episodes_per_update / shard_episodes)` shards, and into more only when there are
     /// more threads than that). Threads take shards as they free up, and the shards' gradients
     /// are summed in shard order, so the result does not depend on the thread count (within
-    /// that bound) and a slow core does not hold the update. Why 72: on the 2-core machine,
-    /// 4 shards of 72 balanced 2 threads and kept a step's matrices small enough for the cache,
-    /// 3-6 % faster than one shard per thread (docs/results.md, session 13).
+    /// that bound) and a slow core does not hold the update. Why 72: 4 shards of 72 balance 2
+    /// threads and keep a step's matrices small enough for the caches, at no cost against one
+    /// shard per thread (decisions §5).
     pub shard_episodes: usize,
     pub updates_per_epoch: usize,
     pub epochs: usize,

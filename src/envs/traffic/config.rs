@@ -1,14 +1,14 @@
-//! Configuration of the traffic junction (original-code-notes sections 2.2, 2.3, 4.6 and 6).
+//! Configuration of the traffic junction (original-code §3.2, §3.3, §5.6 and §7).
 //!
 //! Defaults follow the authors' code and README commands, not the paper, where the two differ
-//! (notes section 6, items 9-11). Every field may be left out of a JSON config; the missing
+//! (original-code §7.9-§7.11). Every field may be left out of a JSON config; the missing
 //! ones take the defaults of the chosen `version`, so `{"version": "hard"}` is the code's
 //! hard task.
 
 use serde::{Deserialize, Deserializer, Serialize};
 use thiserror::Error;
 
-/// Which of the three maps (notes 2.3).
+/// Which of the three maps (original-code §3.3).
 #[derive(Serialize, Deserialize, Clone, Copy, Debug, PartialEq, Eq, Hash, Default)]
 #[serde(rename_all = "lowercase")]
 pub enum TrafficVersion {
@@ -26,7 +26,7 @@ pub enum TrafficVersion {
 /// (the code's configs always set them equal).
 ///
 /// With the curriculum off, the value used is `start` rounded to `increment`; at hardness `h`
-/// it is `round((min + h (max - min)) / increment) * increment` (notes 4.6), see
+/// it is `round((min + h (max - min)) / increment) * increment` (original-code §5.6), see
 /// [`CurriculumRange::at_hardness`].
 #[derive(Serialize, Deserialize, Clone, Copy, Debug, PartialEq)]
 #[serde(deny_unknown_fields)]
@@ -58,14 +58,14 @@ impl CurriculumRange {
     }
 
     /// The value the game uses before any curriculum call: `start` rounded to the increment,
-    /// because the code rounds every sampled value (`OptsHelper:generate_gameopts`, notes 2.3).
+    /// because the code rounds every sampled value (`OptsHelper:generate_gameopts`, original-code §3.3).
     pub fn initial(&self) -> f64 {
         Self::sample(f32r(self.start), f32r(self.increment))
     }
 
     /// The value the game uses at hardness `h` (clamped to [0, 1]; NaN counts as 0).
     ///
-    /// Mimics `OptsHelper:set_hardness` followed by `generate_gameopts` (notes 4.6): the range
+    /// Mimics `OptsHelper:set_hardness` followed by `generate_gameopts` (original-code §5.6): the range
     /// is held in a float32 tensor, so `min + h (max - min)` is computed in double from float32
     /// inputs and stored as float32, rounded half away from zero to a multiple of the increment
     /// and stored as float32 again; the game then re-rounds that value in double. This is why
@@ -89,8 +89,8 @@ impl CurriculumRange {
 ///
 /// The code computes rewards after `Traffic:update`, reading the slot's agent object, whose age
 /// `add_agent` has already reset to 0 for the new car (`games/Traffic.lua`, `games/batch.lua`);
-/// the collision part still belongs to the leaving car. The notes (2.2) and the paper say the
-/// time penalty is the car's own age τ.
+/// the collision part still belongs to the leaving car (original-code §3.2). The paper's formula
+/// charges each car its own age τ.
 #[derive(Serialize, Deserialize, Clone, Copy, Debug, PartialEq, Eq, Default)]
 #[serde(rename_all = "snake_case")]
 pub enum ReuseReward {
@@ -107,8 +107,8 @@ pub enum ReuseReward {
 /// active; a car on its destination leaves the map before the next car is checked. Because a
 /// destination cell is never mid-route for another route, this only matters when two cars reach
 /// the same destination in the same step (they must have shared the previous cell): the first
-/// one in arrival order is charged 0.5, the second nothing. The notes (2.2) and the paper
-/// describe both as colliding.
+/// one in arrival order is charged 0.5, the second nothing (original-code §3.2). The paper's
+/// formula counts both as colliding.
 #[derive(Serialize, Deserialize, Clone, Copy, Debug, PartialEq, Eq, Default)]
 #[serde(rename_all = "snake_case")]
 pub enum RemovalOrder {
@@ -128,16 +128,16 @@ pub enum RemovalOrder {
 pub struct TrafficConfig {
     /// The map.
     pub version: TrafficVersion,
-    /// Car slots J = N_max (`--nagents`): 5 easy, 10 medium, 20 hard (notes 2.3). At most 10
+    /// Car slots J = N_max (`--nagents`): 5 easy, 10 medium, 20 hard (original-code §3.3). At most 10
     /// for easy and medium and 20 for hard, the `agent{n}` words the vocabulary holds.
     pub n_max: usize,
     /// Episode length (`--max_steps`): 20 easy (README), 40 medium and hard. No early end.
     pub max_steps: usize,
     /// Vision v (`--visibility`): the observation window is (2v+1)x(2v+1). 0 for easy (README
-    /// command, notes 6 item 11), 1 for medium and hard.
+    /// command, original-code §7.11), 1 for medium and hard.
     pub vision: usize,
     /// Arrival probability per source and step: medium 0.05 -> 0.20, easy 0.1 -> 0.3, hard
-    /// 0.025 -> 0.10 (the code's range, not the paper's 0.02 -> 0.05; notes 6 item 10), all in
+    /// 0.025 -> 0.10 (the code's range, not the paper's 0.02 -> 0.05; original-code §7.10), all in
     /// steps of 0.01.
     pub p_arrive: CurriculumRange,
     /// Cap on simultaneously active cars (the code's `max_agents`, the paper's N_total) when it
@@ -169,7 +169,7 @@ fn invalid(field: &'static str, reason: impl Into<String>) -> TrafficConfigError
 }
 
 impl TrafficConfig {
-    /// The defaults of a version (notes 2.3 and the README commands).
+    /// The defaults of a version (original-code §3.3 and the README commands).
     pub fn for_version(version: TrafficVersion) -> TrafficConfig {
         match version {
             TrafficVersion::Easy => TrafficConfig::easy(),
@@ -230,7 +230,7 @@ impl TrafficConfig {
         CurriculumRange::new(lo, n_max as f64, 1.0)
     }
 
-    /// Largest `agent{n}` word of the version's vocabulary (notes section 1).
+    /// Largest `agent{n}` word of the version's vocabulary (original-code §2).
     pub fn max_slots(version: TrafficVersion) -> usize {
         match version {
             TrafficVersion::Easy | TrafficVersion::Medium => 10,

@@ -1,15 +1,15 @@
-//! The three traffic maps: road cells, sources and routes (original-code-notes section 2.3).
+//! The three traffic maps: road cells, sources and routes (original-code §3.3).
 //!
 //! Every route is the exact list of cells a car visits, source cell first, destination last,
 //! generated the way the authors' `Crossing*.lua` files do: one "part" (a source, its routes and
 //! its blocks) is written out for the top-left quadrant and then mapped by the three rotations of
 //! the square map. Sources and routes are stored in that generation order, so the global route
-//! number of the notes (`route1..route56`, the word the observation emits) is the 0-based index in
-//! [`Layout::routes`] plus one.
+//! number of the code (`route1..route56`, the word the observation emits, original-code §3.3)
+//! is the 0-based index in [`Layout::routes`] plus one.
 
 use super::config::TrafficVersion;
 
-/// A map cell `(row y, column x)`, 1-indexed with `(1, 1)` at the top-left (notes section 1),
+/// A map cell `(row y, column x)`, 1-indexed with `(1, 1)` at the top-left (original-code §2),
 /// the same convention as [`crate::envs::Env::position`].
 pub type Cell = (i32, i32);
 
@@ -35,7 +35,7 @@ impl Heading {
     }
 }
 
-/// An arrival point. Sources are visited in this order when cars arrive (notes 2.2).
+/// An arrival point. Sources are visited in this order when cars arrive (original-code §3.2).
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct Source {
     /// The cell where new cars are placed (the first cell of each of its routes).
@@ -58,11 +58,11 @@ pub struct Layout {
     /// for the observation when [`Layout::blocks_visible`] (easy) and for drawing.
     pub blocks: Vec<Cell>,
     /// Whether cars see the blocks (word `block`): true in easy, false in medium and hard
-    /// (notes 2.2).
+    /// (original-code §3.2).
     pub blocks_visible: bool,
     /// Sources in the code's visiting order.
     pub sources: Vec<Source>,
-    /// All routes; route `r` (0-based) is the notes' `route{r+1}`.
+    /// All routes; route `r` (0-based) is the code's `route{r+1}`.
     pub routes: Vec<Vec<Cell>>,
 }
 
@@ -76,7 +76,7 @@ impl Layout {
         }
     }
 
-    /// Easy, 7x7 (`CrossingEasy.lua`, notes 2.3): two one-way roads crossing at (4,4), visible
+    /// Easy, 7x7 (`CrossingEasy.lua`, original-code §3.3): two one-way roads crossing at (4,4), visible
     /// blocks on columns 3 and 5 and rows 3 and 5 off the roads. Source (1,4) southbound owns
     /// routes r1 (straight to (7,4)) and r3 (east at (4,4) to (4,7)); source (4,1) eastbound owns
     /// r2 (straight to (4,7)) and r4 (south at (4,4) to (7,4)). Every route has 7 cells.
@@ -125,7 +125,7 @@ impl Layout {
         }
     }
 
-    /// Medium, 14x14 (`Crossing.lua`, notes 2.3): southbound column 7, northbound column 8,
+    /// Medium, 14x14 (`Crossing.lua`, original-code §3.3): southbound column 7, northbound column 8,
     /// westbound row 7, eastbound row 8. Sources S1 (1,7), S2 (7,14), S3 (8,1), S4 (14,8), each
     /// with routes 3k+1 straight (14 cells), 3k+2 right turn (13), 3k+3 left turn (15).
     pub fn medium() -> Layout {
@@ -154,7 +154,7 @@ impl Layout {
         layout
     }
 
-    /// Hard, 18x18 (`CrossingHard.lua`, notes 2.3): vertical roads on columns 5/6 and 13/14,
+    /// Hard, 18x18 (`CrossingHard.lua`, original-code §3.3): vertical roads on columns 5/6 and 13/14,
     /// horizontal roads on rows 5/6 and 13/14, four junctions. Eight sources in the order
     /// A0, B0, A1, B1, ... where A = (6,1) eastbound and B = (1,5) southbound and A_k, B_k are
     /// their k-th rotation; routes 14k+1..14k+7 belong to A_k, 14k+8..14k+14 to B_k.

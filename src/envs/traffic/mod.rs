@@ -1,5 +1,5 @@
 //! The traffic junction task (paper section 4.3.1 and appendix C), reproducing the authors'
-//! `games/Traffic.lua` family step for step (original-code-notes sections 1, 2.2, 2.3, 4.6).
+//! `games/Traffic.lua` family step for step (original-code §2, §3.2, §3.3, §5.6).
 //!
 //! Cars are agent *slots*: a fixed number `n_max` of slots, each holding at most one car at a
 //! time. Cars arrive at the sources, drive along a fixed route with two actions,
@@ -353,7 +353,7 @@ impl TrafficJunction {
     }
 
     /// Input index of discrete-communication word `k` (0-based, word `talk{k+1}`) in the
-    /// centre cell of an observation, where the code writes received words (notes 3.3).
+    /// centre cell of an observation, where the code writes received words (original-code §4.4).
     /// `None` when discrete communication is off or `k` is out of range.
     pub fn talk_index(&self, k: usize) -> Option<u32> {
         let w = *self.stat.words.talk.get(k)?;
@@ -440,7 +440,7 @@ impl TrafficJunction {
     }
 
     /// Age and collision check of one car: the first half of one pass of the loop in
-    /// `Traffic:update` (notes 2.2). A cell "holds more than one car" by the occupancy count.
+    /// `Traffic:update` (original-code §3.2). A cell "holds more than one car" by the occupancy count.
     fn check_car(&mut self, slot: usize) {
         let s = self.slots[slot];
         let idx = self.cell_idx(&s);
@@ -467,7 +467,7 @@ impl TrafficJunction {
         }
     }
 
-    /// The arrival phase, `Traffic:add_agent` (notes 2.2): sources in order; stop once
+    /// The arrival phase, `Traffic:add_agent` (original-code §3.2): sources in order; stop once
     /// `max_agents` cars are active; draw the route first, then the arrival coin, then a
     /// uniformly random free slot; no check that the source cell is empty.
     fn arrivals(&mut self) {
@@ -634,7 +634,7 @@ impl Env for TrafficJunction {
     }
 
     /// All slots empty, counters zeroed, RNG reseeded. The arrival rate and cap set by the
-    /// curriculum or the setters are kept. No car is present at step 1 (notes 2.2).
+    /// curriculum or the setters are kept. No car is present at step 1 (original-code §3.2).
     fn reset(&mut self, seed: u64) {
         self.rng = SmallRng::seed_from_u64(seed);
         self.slots
@@ -650,7 +650,7 @@ impl Env for TrafficJunction {
         self.slots.get(slot).is_some_and(|s| s.active)
     }
 
-    /// The bag of words of the (2v+1)x(2v+1) window centred on the car (notes section 1):
+    /// The bag of words of the (2v+1)x(2v+1) window centred on the car (original-code §2):
     /// for every active car in the window, `agent`, `agent{slot+1}`, `route{r+1}` and
     /// `ay{y}x{x}` (its absolute cell); `block` for visible block cells (easy); nothing for
     /// cells off the map or for an inactive slot. Index = `(wy * (2v+1) + wx) * n_words + word`
@@ -733,7 +733,7 @@ impl Env for TrafficJunction {
         s.active.then(|| self.cell_of(s))
     }
 
-    /// One step of `Traffic:update` (notes 2.2): every active car applies its action; then
+    /// One step of `Traffic:update` (original-code §3.2): every active car applies its action; then
     /// each car, in arrival order, ages by 1, is charged 0.5 collisions if its cell holds more
     /// than one car, and leaves if it is on its route's last cell; then cars arrive. Rewards,
     /// for slots active at the start of the step: -10 x collisions - 0.01 x τ (see
@@ -822,7 +822,7 @@ impl Env for TrafficJunction {
         self.stats.collisions == 0.0
     }
 
-    /// p_arrive (and N_total in easy) at hardness `h`, rounded as the code does (notes 4.6);
+    /// p_arrive (and N_total in easy) at hardness `h`, rounded as the code does (original-code §5.6);
     /// call it between episodes, as the code does at the start of each epoch.
     fn set_curriculum(&mut self, h: f64) {
         let c = &self.stat.config;

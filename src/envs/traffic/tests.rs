@@ -1,5 +1,5 @@
-//! Hand-built scenarios for the traffic junction. Route numbers in comments are the notes'
-//! 1-based `r{n}`; the API takes the 0-based index n-1.
+//! Hand-built scenarios for the traffic junction. Route numbers in comments are the code's
+//! 1-based `r{n}` (original-code §3.3); the API takes the 0-based index n-1.
 
 use super::*;
 use crate::envs::Env;
@@ -46,7 +46,7 @@ fn obs(e: &TrafficJunction, slot: usize) -> Vec<u32> {
     v
 }
 
-/// `observe` by its definition (notes section 1), from the cars' public state: every word of
+/// `observe` by its definition (original-code §2), from the cars' public state: every word of
 /// every car and block in the window, then sorted and deduplicated.
 fn observe_by_definition(e: &TrafficJunction, slot: usize) -> Vec<u32> {
     let Some(me) = e.car(slot) else {

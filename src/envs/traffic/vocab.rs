@@ -1,5 +1,5 @@
 //! The observation vocabulary, built exactly like the authors' `g_init_vocab`
-//! (`games/init.lua`, original-code-notes section 1).
+//! (`games/init.lua`, original-code §2).
 //!
 //! One global list, in this order, with words already present skipped:
 //! `nil, agent, agent1..agent5, goal, [talk1..talkK], ay1x1..ay10x10` (row-major), then for
@@ -119,7 +119,7 @@ mod tests {
         assert_eq!(Vocab::traffic(TrafficVersion::Easy, 0).len(), 224);
         assert_eq!(Vocab::traffic(TrafficVersion::Medium, 0).len(), 224);
         assert_eq!(Vocab::traffic(TrafficVersion::Hard, 0).len(), 406);
-        // Discrete communication with K = 10 adds 10 (notes section 1: 234).
+        // Discrete communication with K = 10 adds 10 (original-code §2: 234).
         assert_eq!(Vocab::traffic(TrafficVersion::Medium, 10).len(), 234);
         // K = 1 means no discrete communication in the code (`nactions_comm > 1`).
         assert_eq!(Vocab::traffic(TrafficVersion::Medium, 1).len(), 224);
