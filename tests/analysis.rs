@@ -95,7 +95,7 @@ fn traffic_analysis_matches_the_recorded_episodes() {
     let st = &t.main;
     // The same episodes, recorded again (episodes are a pure function of the seed): one sample
     // per alive car and step, and c~ = (C h + b_C) - b_C of the last hop.
-    let recs = record_episodes(&s.trainer, 8, o.eval_seed, o.hardness, &[]);
+    let recs = record_episodes(&s.trainer, 8, o.eval_seed, o.hardness, &[]).episodes;
     let p = &s.trainer.model.params;
     let b = p.get(p.find("c0_b").unwrap());
     let mut k = 0;

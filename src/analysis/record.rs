@@ -1,24 +1,30 @@
 //! Recorded episodes: every step of played episodes, with what each agent saw, chose and said.
 //!
-//! # File format (version 1)
-//! A JSON document `{"format_version": 1, "task": .., "model": .., "run": .., "episodes": [...]}`.
-//! Each episode holds `eval_seed`, `index`, `success`, `total_reward` and `frames`: one frame per
-//! step *before* the agents act, plus a final frame after the last step. A frame holds the grid
-//! as text rows (`grid`) with a parallel string of style codes (`styles`, one character per grid
-//! character: ` ` empty, `r` road, `s` source, `b` block, `c` car, `k` braking car, `x`
-//! collision, `h` highlight; cars carry their slot in `colors`), each slot's reward of the step,
-//! and one record per agent column: slot, alive, grid position, description (route), the
-//! action probabilities of every head, the action taken, the baseline b(s), the final hidden
+//! # File format (version 2)
+//! A JSON document `{"format_version": 2, "task": .., "model": .., "run": .., "scene": ..,
+//! "episodes": [...]}`. The header's `scene` is the task's drawing geometry ([`Scene`]: the map's
+//! height and width in cells, characters per cell, the vision radius, the action names; `map` is
+//! `null` for levers), so a reader draws vision windows and action names without rebuilding the
+//! environment. Each episode holds `eval_seed`, `index`, `success`, `total_reward` and `frames`:
+//! one frame per step *before* the agents act, plus a final frame after the last step. A frame
+//! holds the grid as text rows (`grid`) with a parallel string of style codes (`styles`, one
+//! character per grid character: ` ` empty, `r` road, `s` source, `b` block, `c` car, `k` braking
+//! car, `x` collision, `h` highlight; cars carry their slot in `colors`), each slot's reward of
+//! the step, and one record per agent column: slot, alive, grid position, description (route),
+//! the action probabilities of every head, the action taken, the baseline b(s), the final hidden
 //! state h and the outgoing communication vector of every hop that sends one (C h + b_C for the
 //! linear cell, raw h for LSTM and the deep cell), with its norm.
+//!
+//! Version 1 is version 2 without `scene`.
 
-use crate::envs::render::{CellStyle, GridCell, TextGrid};
+use crate::envs::render::{CellStyle, GridCell, Scene, TextGrid};
 use crate::model::controller::column;
 use crate::train::Trainer;
 use crate::train::rollout::StepView;
 use serde::{Deserialize, Serialize};
 
-pub const FORMAT_VERSION: u32 = 1;
+/// The recorded-episode format this build writes and the newest it reads.
+pub const FORMAT_VERSION: u32 = 2;
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct AgentFrame {
@@ -59,12 +65,21 @@ pub struct EpisodeRecord {
     pub frames: Vec<Frame>,
 }
 
+/// Played episodes with the geometry to draw them: what [`record_episodes`] returns.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Recording {
+    pub scene: Scene,
+    pub episodes: Vec<EpisodeRecord>,
+}
+
+/// A recorded-episode file (see the module documentation).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct EpisodeFile {
     pub format_version: u32,
     pub task: serde_json::Value,
     pub model: serde_json::Value,
     pub run: Option<String>,
+    pub scene: Scene,
     pub episodes: Vec<EpisodeRecord>,
 }
 
@@ -143,15 +158,16 @@ impl Frame {
 }
 
 /// Play `episodes` episodes of the trainer's current policy from evaluation seed stream
-/// `eval_seed` (at curriculum hardness `hardness`) and record every step.
-/// `overrides` forces head-0 actions `(step, episode, slot, action)` ("take the wheel").
+/// `eval_seed` (at curriculum hardness `hardness`) and record every step, with the task's
+/// drawing geometry. `overrides` forces head-0 actions `(step, episode, slot, action)` ("take
+/// the wheel").
 pub fn record_episodes(
     tr: &Trainer,
     episodes: usize,
     eval_seed: u64,
     hardness: f64,
     overrides: &[(usize, usize, usize, u32)],
-) -> Vec<EpisodeRecord> {
+) -> Recording {
     let mut recs: Vec<EpisodeRecord> = (0..episodes)
         .map(|i| EpisodeRecord {
             eval_seed,
@@ -169,7 +185,7 @@ pub fn record_episodes(
         &mut |v: StepView<'_, '_>| {
             for (e, rec) in recs.iter_mut().enumerate() {
                 let env = &v.envs[e];
-                let mut f = Frame::with_grid(v.t, &env.render());
+                let mut f = Frame::with_grid(v.t, &env.view().render());
                 let n_heads = v.out.log_probs.len();
                 let gr = v.heard;
                 for c in 0..v.col_ep.len() {
@@ -209,7 +225,7 @@ pub fn record_episodes(
                         alive: v.alive[c],
                         pos: if v.alive[c] { env.position(slot) } else { None },
                         label: if v.alive[c] {
-                            env.describe(slot)
+                            env.view().describe(slot)
                         } else {
                             String::new()
                         },
@@ -232,7 +248,7 @@ pub fn record_episodes(
         }
         let env = &shard.envs[e];
         let t = rec.frames.len();
-        rec.frames.push(Frame::with_grid(t, &env.render()));
+        rec.frames.push(Frame::with_grid(t, &env.view().render()));
         rec.success = env.success();
         rec.total_reward = rec
             .frames
@@ -241,5 +257,13 @@ pub fn record_episodes(
             .sum::<f32>()
             + shard.terminal(e).iter().sum::<f32>();
     }
-    recs
+    // The geometry of one configuration is the same in every episode.
+    let scene = match shard.envs.first() {
+        Some(env) => env.view().scene(),
+        None => crate::train::trainer::make_env(&tr.cfg.task).view().scene(),
+    };
+    Recording {
+        scene,
+        episodes: recs,
+    }
 }

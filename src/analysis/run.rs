@@ -8,6 +8,7 @@ use super::file::{
 use super::levers::build_lever_study;
 use super::record::{EpisodeRecord, record_episodes};
 use super::study::{Fit, Study, build_study};
+use crate::envs::Scene;
 use crate::train::Trainer;
 use crate::train::config::TaskConfig;
 use crate::train::trainer::validate_task;
@@ -69,14 +70,14 @@ fn with_task(src: &Trainer, task: TaskConfig, threads: usize) -> Result<Trainer,
     Ok(t)
 }
 
-/// The road map of a traffic episode, from its first frame (no cars yet on step 1).
-fn layout(rec: &EpisodeRecord) -> (Vec<String>, (usize, usize)) {
-    let Some(f) = rec.frames.first() else {
+/// The road map of a traffic episode, one character per cell, from its first frame (no cars yet
+/// on step 1), and its (rows, columns), from the recording's geometry.
+fn layout(scene: &Scene, rec: &EpisodeRecord) -> (Vec<String>, (usize, usize)) {
+    let (Some(f), Some(m)) = (rec.frames.first(), scene.map) else {
         return (Vec::new(), (0, 0));
     };
-    let w = crate::envs::traffic::CELL_CHARS;
-    let rows = f.styles.len();
-    let cols = f.styles.first().map_or(0, |r| r.chars().count() / w);
+    let w = m.cell_chars;
+    let (rows, cols) = (m.height as usize, m.width as usize);
     let map = f
         .styles
         .iter()
@@ -142,7 +143,7 @@ pub fn analyze(
             }
             let n = opts.episodes.unwrap_or(500);
             file.settings.episodes = n;
-            let recs = record_episodes(tr, n, opts.eval_seed, opts.hardness, &[]);
+            let recs = record_episodes(tr, n, opts.eval_seed, opts.hardness, &[]).episodes;
             file.levers = Some(build_lever_study(&recs).map_err(err)?);
         }
         TaskConfig::Traffic(tc) => {
@@ -158,7 +159,8 @@ pub fn analyze(
                 }
                 _ => (tr, tc.n_max),
             };
-            let recs = record_episodes(player, n, opts.eval_seed, opts.hardness, &[]);
+            let rec = record_episodes(player, n, opts.eval_seed, opts.hardness, &[]);
+            let recs = rec.episodes;
             let sent = recs
                 .iter()
                 .flat_map(|r| &r.frames)
@@ -180,7 +182,7 @@ pub fn analyze(
                 )));
             }
             file.settings.hop = hop;
-            let (map, dims) = layout(&recs[0]);
+            let (map, dims) = layout(&rec.scene, &recs[0]);
             let model = &tr.model;
             let cv = |i: usize, m: &[f32]| model.communication_vector(i, m);
             let main = build_study(
@@ -238,7 +240,8 @@ fn probe(
         opts.eval_seed + 1,
         opts.hardness,
         &[],
-    );
+    )
+    .episodes;
     // Keep only the steps where one of the two braked.
     for r in &mut recs {
         for f in &mut r.frames {

@@ -236,7 +236,8 @@ pub fn play(dir: &Path, a: &PlayArgs) -> Result<()> {
                 task: serde_json::to_value(&s.trainer.cfg.task)?,
                 model: serde_json::to_value(&s.trainer.cfg.model)?,
                 run: Some(s.run.id().to_string()),
-                episodes: recs,
+                scene: recs.scene,
+                episodes: recs.episodes,
             };
             let bytes = serde_json::to_vec(&file)?;
             commnet::runs::atomic_write(path, &bytes)
@@ -246,7 +247,7 @@ pub fn play(dir: &Path, a: &PlayArgs) -> Result<()> {
         None => {
             use std::fmt::Write as _;
             let mut text = String::new();
-            for r in &recs {
+            for r in &recs.episodes {
                 for f in &r.frames {
                     let _ = writeln!(text, "step {}", f.t);
                     for row in &f.grid {

@@ -1,8 +1,8 @@
 //! Lever pulling (paper section 4.2, notes 2.1): m agents drawn from a pool of N see only their
 //! own ID and must each pull a different one of m levers, in a single round.
 
-use super::render::{CellStyle, TextGrid};
-use super::{Env, EnvSpec};
+use super::render::{CellStyle, Scene, TextGrid};
+use super::{Env, EnvSpec, EnvView};
 use rand::rngs::SmallRng;
 use rand::{RngExt, SeedableRng};
 use serde::{Deserialize, Serialize};
@@ -182,6 +182,20 @@ impl Env for Levers {
         true
     }
 
+    fn view(&self) -> &dyn EnvView {
+        self
+    }
+}
+
+impl EnvView for Levers {
+    /// No map (agents have no position); the actions are the levers `L0..L{m-1}`.
+    fn scene(&self) -> Scene {
+        Scene {
+            map: None,
+            action_names: (0..self.cfg.levers).map(|l| format!("L{l}")).collect(),
+        }
+    }
+
     /// One line per agent: its ID and, once pulled, its lever drawn on a row of m levers.
     fn render(&self) -> TextGrid {
         let m = self.cfg.levers;
@@ -228,10 +242,6 @@ impl Env for Levers {
     fn describe(&self, slot: usize) -> String {
         format!("id {}", self.ids[slot])
     }
-
-    fn action_names(&self) -> Vec<String> {
-        (0..self.cfg.levers).map(|l| format!("L{l}")).collect()
-    }
 }
 
 #[cfg(test)]
@@ -252,6 +262,17 @@ mod tests {
         assert!((r[0] - 0.5).abs() < 1e-6 && r.iter().all(|&x| x == r[0]));
         assert!((g.paper_score() - 0.6).abs() < 1e-12);
         assert!(!g.success());
+    }
+
+    #[test]
+    fn the_scene_names_the_levers_and_has_no_map() {
+        let g = Levers::new(LeversConfig {
+            levers: 3,
+            ..LeversConfig::default()
+        });
+        let scene = g.view().scene();
+        assert_eq!(scene.map, None);
+        assert_eq!(scene.action_names, ["L0", "L1", "L2"]);
     }
 
     #[test]

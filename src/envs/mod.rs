@@ -12,6 +12,8 @@ pub mod levers;
 pub mod render;
 pub mod traffic;
 
+pub use render::{MapGeometry, Scene, TextGrid};
+
 /// What a model must know about an environment to control it.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct EnvSpec {
@@ -25,7 +27,9 @@ pub struct EnvSpec {
     pub max_steps: usize,
 }
 
-/// A multi-agent environment with a fixed number of slots.
+/// The simulation of a multi-agent environment with a fixed number of slots: everything the
+/// trainer needs (stepping, rewards, scores, supervised targets, curriculum) and nothing about
+/// drawing, which is [`EnvView`]'s.
 ///
 /// The step protocol mirrors the original code's `train_batch` loop (notes 4.1): read the active
 /// mask and observations, act, then the environment updates and returns per-slot rewards for the
@@ -71,27 +75,25 @@ pub trait Env: Send {
     fn curriculum_value(&self) -> Option<f64> {
         None
     }
-    /// The current state as a styled character grid (the TUI and `commnet play` draw this).
-    fn render(&self) -> render::TextGrid {
-        render::TextGrid::new(0, 0)
-    }
+    /// The same environment seen as a picture. The recorder watches the trainer's own
+    /// environments as they step, so the simulation lends its drawing side rather than the
+    /// trainer keeping a second object per episode; an implementation returns `self`.
+    fn view(&self) -> &dyn EnvView;
+}
+
+/// What draws an environment: the TUI, `commnet play` and the episode recorder use it, the
+/// trainer never does.
+///
+/// [`EnvView::scene`] is the fixed geometry, the same for every state of one configuration, so a
+/// recording stores it once in its header and a front end draws a recorded episode (vision
+/// windows, communication ranges, action names) without building the environment again.
+/// [`EnvView::render`] and [`EnvView::describe`] depend on the current state and are recorded
+/// per frame.
+pub trait EnvView {
+    /// The drawing geometry of this configuration.
+    fn scene(&self) -> Scene;
+    /// The current state as a styled character grid.
+    fn render(&self) -> TextGrid;
     /// A short description of a slot's agent (traffic: its route; levers: its ID).
-    fn describe(&self, _slot: usize) -> String {
-        String::new()
-    }
-    /// Where grid cell (row, column), 1-indexed, is drawn in [`Env::render`]'s grid: the
-    /// character row and column of its first character, and characters per cell.
-    fn grid_origin(&self, _cell: (i32, i32)) -> Option<(usize, usize, usize)> {
-        None
-    }
-    /// The agents' vision radius v in cells, for drawing vision windows.
-    fn vision(&self) -> Option<i32> {
-        None
-    }
-    /// Names of the action values of head 0 (for tables).
-    fn action_names(&self) -> Vec<String> {
-        (0..self.spec().action_heads.first().copied().unwrap_or(0))
-            .map(|a| a.to_string())
-            .collect()
-    }
+    fn describe(&self, slot: usize) -> String;
 }

@@ -4,8 +4,68 @@
 //!
 //! Deliberately free of terminal types: `envs` depends on nothing else, so the grid carries
 //! only characters and a small semantic style per character.
+//!
+//! A [`Scene`] is the fixed geometry of such a grid (which characters draw which map cell, the
+//! vision radius, the action names): small and serialisable, so a recorded episode carries it
+//! and a front end can outline vision windows on a recorded grid without the environment.
 
+use serde::{Deserialize, Serialize};
 use std::fmt;
+
+/// The fixed drawing geometry of one environment configuration (see
+/// [`crate::envs::EnvView::scene`]).
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Scene {
+    /// The map, for tasks whose agents have positions (traffic); `None` otherwise (levers).
+    pub map: Option<MapGeometry>,
+    /// Names of the action values of head 0, for tables (traffic: `gas`, `brake`).
+    pub action_names: Vec<String>,
+}
+
+/// How a map of cells is laid out in the rendered grid: cell (row y, column x), 1-indexed as in
+/// [`crate::envs::Env::position`], is drawn on character row `y - 1` from character column
+/// `(x - 1) * cell_chars`, `cell_chars` characters wide.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MapGeometry {
+    /// Map rows.
+    pub height: i32,
+    /// Map columns.
+    pub width: i32,
+    /// Characters per cell.
+    pub cell_chars: usize,
+    /// The agents' vision radius v in cells: each observes the (2v+1) x (2v+1) window centred
+    /// on itself (notes section 1).
+    pub vision: i32,
+}
+
+impl MapGeometry {
+    /// Where `cell` is drawn: the character row and column of its first character, and its
+    /// width in characters; `None` off the map.
+    pub fn origin(&self, (y, x): (i32, i32)) -> Option<(usize, usize, usize)> {
+        if y < 1 || x < 1 || y > self.height || x > self.width {
+            return None;
+        }
+        let (row, col) = ((y - 1) as usize, (x - 1) as usize * self.cell_chars);
+        Some((row, col, self.cell_chars))
+    }
+
+    /// The character positions (row, column) covering the (2r+1) x (2r+1) window of cells
+    /// centred on `center`, clipped to the map (a vision window for r = v, a communication
+    /// range, or one cell for r = 0).
+    pub fn window(&self, center: (i32, i32), radius: i32) -> Vec<(usize, usize)> {
+        let mut v = Vec::new();
+        for dy in -radius..=radius {
+            for dx in -radius..=radius {
+                if let Some((r, c, w)) = self.origin((center.0 + dy, center.1 + dx)) {
+                    v.extend((0..w).map(|k| (r, c + k)));
+                }
+            }
+        }
+        v
+    }
+}
 
 /// What a character depicts; front ends choose the actual colours.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Default)]
@@ -142,5 +202,24 @@ mod tests {
         g.restyle(0, 0, 10, CellStyle::Highlight);
         assert_eq!(g.get(0, 3).map(|c| c.style), Some(CellStyle::Highlight));
         assert_eq!(g.to_string(), g.to_plain_string());
+    }
+
+    #[test]
+    fn map_geometry_places_cells_and_clips_windows() {
+        let m = MapGeometry {
+            height: 3,
+            width: 4,
+            cell_chars: 3,
+            vision: 1,
+        };
+        assert_eq!(m.origin((1, 1)), Some((0, 0, 3)));
+        assert_eq!(m.origin((3, 4)), Some((2, 9, 3)));
+        assert_eq!(m.origin((0, 1)), None);
+        assert_eq!(m.origin((1, 5)), None);
+        assert_eq!(m.window((2, 2), 0), vec![(1, 3), (1, 4), (1, 5)]);
+        // A corner's 3x3 window keeps its 4 cells on the map: 12 characters.
+        let w = m.window((1, 1), 1);
+        assert_eq!(w.len(), 12);
+        assert!(w.contains(&(0, 0)) && w.contains(&(1, 5)) && !w.contains(&(2, 0)));
     }
 }

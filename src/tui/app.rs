@@ -59,10 +59,8 @@ pub struct App {
     pub confirm_delete: bool,
     pub compare: bool,
     pub fps: f64,
-    /// Selected alive agent of the live episode (train view), and the task's drawing geometry.
+    /// Selected alive agent of the live episode (train view).
     pub train_sel: usize,
-    pub probe: Option<Box<dyn crate::envs::Env>>,
-    probe_task: Option<crate::train::TaskConfig>,
     /// The saved analysis on show in the Analysis view.
     pub analysis: Option<AnalysisView>,
 }
@@ -90,8 +88,6 @@ impl App {
             compare: false,
             fps: 0.0,
             train_sel: 0,
-            probe: None,
-            probe_task: None,
             analysis: None,
         };
         app.refresh_runs();
@@ -137,10 +133,6 @@ impl App {
                 if let Some(m) = &s.message {
                     self.message = Some(m.clone());
                 }
-                if s.task.is_some() && s.task != self.probe_task {
-                    self.probe = s.task.as_ref().map(crate::train::trainer::make_env);
-                    self.probe_task = s.task.clone();
-                }
                 self.snapshot = Some(s);
             }
         }
@@ -153,6 +145,7 @@ impl App {
             .snapshot
             .as_ref()
             .and_then(|s| s.episode.as_ref())
+            .and_then(|r| r.episodes.first())
             .map_or(0, |e| e.frames.len());
         if frames > 0
             && self

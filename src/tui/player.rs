@@ -6,13 +6,14 @@
 //! seeded streams), and the episode diverges from there.
 
 use crate::analysis::record::{EpisodeRecord, record_episodes};
+use crate::envs::Scene;
 use crate::train::Trainer;
 
 pub struct Player {
     pub trainer: Trainer,
-    /// An environment of the task, kept for its drawing geometry (vision, cell origins, action
-    /// names) so rendering never builds one.
-    pub probe: Box<dyn crate::envs::Env>,
+    /// The task's drawing geometry (vision, cell origins, action names), from the recording's
+    /// header, so drawing never needs the environment.
+    pub scene: Scene,
     /// Where the policy came from (run id and epoch, or "untrained").
     pub source: String,
     pub seed: u64,
@@ -28,11 +29,10 @@ pub struct Player {
 impl Player {
     pub fn new(trainer: Trainer, source: String, seed: u64) -> Player {
         let hardness = 1.0;
-        let record = Self::play(&trainer, seed, hardness, &[]);
-        let probe = crate::train::trainer::make_env(&trainer.cfg.task);
+        let (scene, record) = Self::play(&trainer, seed, hardness, &[]);
         Player {
             trainer,
-            probe,
+            scene,
             source,
             seed,
             hardness,
@@ -49,11 +49,10 @@ impl Player {
         seed: u64,
         hardness: f64,
         overrides: &[(usize, usize, usize, u32)],
-    ) -> EpisodeRecord {
-        record_episodes(tr, 1, seed, hardness, overrides)
-            .into_iter()
-            .next()
-            .expect("one episode recorded")
+    ) -> (Scene, EpisodeRecord) {
+        let rec = record_episodes(tr, 1, seed, hardness, overrides);
+        let episode = rec.episodes.into_iter().next();
+        (rec.scene, episode.expect("one episode recorded"))
     }
 
     pub fn n_frames(&self) -> usize {
@@ -104,7 +103,7 @@ impl Player {
     pub fn reseed(&mut self, seed: u64) {
         self.seed = seed;
         self.overrides.clear();
-        self.record = Self::play(&self.trainer, seed, self.hardness, &[]);
+        self.record = Self::play(&self.trainer, seed, self.hardness, &[]).1;
         self.frame = 0;
         self.clamp_selection();
     }
@@ -129,7 +128,7 @@ impl Player {
         self.overrides
             .retain(|&(ot, _, os, _)| !(ot == t && os == slot));
         self.overrides.push((t, 0, slot, action));
-        self.record = Self::play(&self.trainer, self.seed, self.hardness, &self.overrides);
+        self.record = Self::play(&self.trainer, self.seed, self.hardness, &self.overrides).1;
         self.clamp_selection();
         true
     }

@@ -2,7 +2,7 @@
 //! over a channel (latest wins), and talks back through [`Control`] messages plus a shared stop
 //! flag that interrupts training between two updates. Training never waits for the UI.
 
-use crate::analysis::record::{EpisodeRecord, record_episodes};
+use crate::analysis::record::{Recording, record_episodes};
 use crate::session::{Session, TrainOutcome};
 use crate::train::{EpochMetrics, ExperimentConfig, Trainer};
 use std::cell::{Cell, RefCell};
@@ -40,8 +40,6 @@ pub struct Snapshot {
     pub run_id: Option<String>,
     pub title: String,
     pub paper_cell: String,
-    /// The task, so the UI can build its drawing geometry.
-    pub task: Option<crate::train::TaskConfig>,
     pub epoch: usize,
     pub epochs: usize,
     pub update_in_epoch: usize,
@@ -53,7 +51,8 @@ pub struct Snapshot {
     pub elapsed_s: f64,
     pub state: WorkerState,
     pub message: Option<String>,
-    pub episode: Option<Arc<EpisodeRecord>>,
+    /// The live episode (one), with the geometry to draw it.
+    pub episode: Option<Arc<Recording>>,
 }
 
 /// Where the worker's run comes from.
@@ -114,7 +113,7 @@ fn snapshot(
     run_id: Option<&str>,
     metrics: &[EpochMetrics],
     state: WorkerState,
-    episode: Option<Arc<EpisodeRecord>>,
+    episode: Option<Arc<Recording>>,
     rate: (f64, f64),
     message: Option<String>,
 ) -> Snapshot {
@@ -122,7 +121,6 @@ fn snapshot(
         run_id: run_id.map(str::to_string),
         title: tr.cfg.name.clone(),
         paper_cell: tr.cfg.paper_cell.clone().unwrap_or_default(),
-        task: Some(tr.cfg.task.clone()),
         epoch: tr.epoch,
         epochs: tr.cfg.train.epochs,
         update_in_epoch: tr.progress.updates,
@@ -138,12 +136,9 @@ fn snapshot(
     }
 }
 
-fn live_episode(tr: &Trainer, n: u64) -> Option<Arc<EpisodeRecord>> {
+fn live_episode(tr: &Trainer, n: u64) -> Option<Arc<Recording>> {
     let h = tr.hardness(tr.epoch + 1);
-    record_episodes(tr, 1, 1_000_000 + n, h, &[])
-        .into_iter()
-        .next()
-        .map(Arc::new)
+    Some(Arc::new(record_episodes(tr, 1, 1_000_000 + n, h, &[])))
 }
 
 fn worker_main(
@@ -218,7 +213,7 @@ fn worker_main(
         let mut last_send = Instant::now();
         let mut window = (Instant::now(), 0usize, 0u64);
         let mut last_episode = Instant::now();
-        let live: RefCell<Option<Arc<EpisodeRecord>>> = RefCell::new(None);
+        let live: RefCell<Option<Arc<Recording>>> = RefCell::new(None);
         let rate = Cell::new((0.0, 0.0));
         let shared_metrics = RefCell::new(std::mem::take(&mut metrics));
         let res = {
@@ -359,7 +354,6 @@ fn fail(stx: &Sender<Snapshot>, msg: String) {
         run_id: None,
         title: String::new(),
         paper_cell: String::new(),
-        task: None,
         epoch: 0,
         epochs: 0,
         update_in_epoch: 0,

@@ -21,8 +21,8 @@ use rand::rngs::SmallRng;
 use rand::{RngExt, SeedableRng};
 use thiserror::Error;
 
-use super::render::{CellStyle, GridCell, TextGrid};
-use super::{Env, EnvSpec};
+use super::render::{CellStyle, GridCell, MapGeometry, Scene, TextGrid};
+use super::{Env, EnvSpec, EnvView};
 
 pub use config::{
     CurriculumRange, RemovalOrder, ReuseReward, TrafficConfig, TrafficConfigError, TrafficVersion,
@@ -836,6 +836,27 @@ impl Env for TrafficJunction {
         Some(self.p_arrive)
     }
 
+    fn view(&self) -> &dyn EnvView {
+        self
+    }
+}
+
+impl EnvView for TrafficJunction {
+    /// The map at [`CELL_CHARS`] characters per cell, as [`TrafficJunction::grid_origin`]
+    /// places it, and the two actions.
+    fn scene(&self) -> Scene {
+        let l = &self.stat.layout;
+        Scene {
+            map: Some(MapGeometry {
+                height: l.height,
+                width: l.width,
+                cell_chars: CELL_CHARS,
+                vision: self.stat.config.vision as i32,
+            }),
+            action_names: vec!["gas".into(), "brake".into()],
+        }
+    }
+
     fn render(&self) -> TextGrid {
         TrafficJunction::render(self)
     }
@@ -844,22 +865,5 @@ impl Env for TrafficJunction {
         self.car(slot)
             .map(|c| format!("route {}", c.route + 1))
             .unwrap_or_default()
-    }
-
-    fn grid_origin(&self, cell: (i32, i32)) -> Option<(usize, usize, usize)> {
-        let l = &self.stat.layout;
-        if cell.0 < 1 || cell.1 < 1 || cell.0 > l.height || cell.1 > l.width {
-            return None;
-        }
-        let (r, c) = TrafficJunction::grid_origin(self, cell);
-        Some((r, c, CELL_CHARS))
-    }
-
-    fn vision(&self) -> Option<i32> {
-        Some(self.stat.config.vision as i32)
-    }
-
-    fn action_names(&self) -> Vec<String> {
-        vec!["gas".into(), "brake".into()]
     }
 }

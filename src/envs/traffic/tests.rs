@@ -779,3 +779,34 @@ fn render_marks_roads_cars_braking_and_collisions() {
     assert_eq!(text.lines().count(), 14);
     assert!(text.lines().all(|l| l.chars().count() == 42));
 }
+
+#[test]
+fn the_scene_places_every_cell_where_render_draws_it() {
+    for (config, side) in [
+        (TrafficConfig::easy(), 7),
+        (TrafficConfig::medium(), 14),
+        (TrafficConfig::hard(), 18),
+    ] {
+        let e = quiet(config);
+        let scene = e.view().scene();
+        let map = scene.map.expect("traffic has a map");
+        assert_eq!(
+            (map.height, map.width, map.cell_chars),
+            (side, side, CELL_CHARS)
+        );
+        assert_eq!(map.vision, e.config().vision as i32);
+        assert_eq!(scene.action_names, ["gas", "brake"]);
+        let g = e.render();
+        assert_eq!(
+            (g.width, g.height),
+            (side as usize * CELL_CHARS, side as usize)
+        );
+        for y in 1..=side {
+            for x in 1..=side {
+                let (row, col) = e.grid_origin((y, x));
+                assert_eq!(map.origin((y, x)), Some((row, col, CELL_CHARS)));
+            }
+        }
+        assert_eq!(map.origin((side + 1, 1)), None);
+    }
+}

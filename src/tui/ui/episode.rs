@@ -28,24 +28,24 @@ pub fn render(app: &App, f: &mut Frame, area: Rect) {
     let [left, right] =
         Layout::horizontal([Constraint::Length(gw), Constraint::Min(40)]).areas(area);
     // Selected agent: outline its vision window and the agents it hears.
-    let env = &p.probe;
+    let scene = &p.scene;
     let sel = fr.agents.get(p.selected);
     let mut outline = Vec::new();
     let mut heard = Vec::new();
     if let Some(a) = sel
         && let Some(pos) = a.pos
     {
-        let v = env.vision().unwrap_or(0);
-        outline = grid::window(|c| env.grid_origin(c), pos, v);
+        let v = scene.map.map_or(0, |m| m.vision);
+        outline = grid::window(scene, pos, v);
         for other in &fr.agents {
             if a.hears.contains(&other.slot)
                 && let Some(op) = other.pos
             {
-                heard.extend(grid::window(|c| env.grid_origin(c), op, 0));
+                heard.extend(grid::window(scene, op, 0));
             }
         }
         if let Some(r) = p.trainer.model.spec.cfg.comm_range {
-            heard.extend(grid::window(|c| env.grid_origin(c), pos, r as i32));
+            heard.extend(grid::window(scene, pos, r as i32));
         }
     }
     let flash = app.tick % 4 < 2 && grid::has_collision(fr);
@@ -88,7 +88,7 @@ pub fn render(app: &App, f: &mut Frame, area: Rect) {
         left,
     );
     // Agent table.
-    let names = env.action_names();
+    let names = &scene.action_names;
     let header = Row::new(vec![
         "slot",
         "who",

@@ -1,7 +1,7 @@
 //! Drawing an environment's [`TextGrid`]: the one task-rendering path every view uses.
 
 use crate::analysis::record::Frame as EpFrame;
-use crate::envs::render::TextGrid;
+use crate::envs::render::{Scene, TextGrid};
 use crate::tui::theme;
 use ratatui::style::{Color, Style};
 use ratatui::text::{Line, Span};
@@ -42,23 +42,12 @@ pub fn lines(
     out
 }
 
-/// Character cells covering the (2r+1)^2 window around a grid cell.
-pub fn window(
-    origin: impl Fn((i32, i32)) -> Option<(usize, usize, usize)>,
-    center: (i32, i32),
-    radius: i32,
-) -> Vec<(usize, usize)> {
-    let mut v = Vec::new();
-    for dy in -radius..=radius {
-        for dx in -radius..=radius {
-            if let Some((r, c, w)) = origin((center.0 + dy, center.1 + dx)) {
-                for k in 0..w {
-                    v.push((r, c + k));
-                }
-            }
-        }
-    }
-    v
+/// Character cells covering the (2r+1)^2 window around a map cell; none for a task without a
+/// map (levers).
+pub fn window(scene: &Scene, center: (i32, i32), radius: i32) -> Vec<(usize, usize)> {
+    scene
+        .map
+        .map_or_else(Vec::new, |m| m.window(center, radius))
 }
 
 /// Whether a frame shows a collision (for flashing): its style codes hold an `x`.

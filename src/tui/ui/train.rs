@@ -96,17 +96,17 @@ pub fn render(app: &App, f: &mut Frame, area: Rect) {
         gauge,
     );
     // Live episode on the left, curves on the right.
-    let gw = s
+    let live = s
         .episode
-        .as_ref()
-        .and_then(|e| e.frames.first())
-        .map_or(30, |fr| {
-            fr.grid.first().map_or(30, |r| r.chars().count()) as u16 + 2
-        });
+        .as_deref()
+        .and_then(|r| Some((&r.scene, r.episodes.first()?)));
+    let gw = live.and_then(|(_, e)| e.frames.first()).map_or(30, |fr| {
+        fr.grid.first().map_or(30, |r| r.chars().count()) as u16 + 2
+    });
     let [left, right] =
         Layout::horizontal([Constraint::Length(gw.clamp(30, 60)), Constraint::Min(30)]).areas(main);
-    match &s.episode {
-        Some(ep) if !ep.frames.is_empty() => {
+    match live {
+        Some((scene, ep)) if !ep.frames.is_empty() => {
             let k = app.anim_frame.min(ep.frames.len() - 1);
             let fr = &ep.frames[k];
             let flash = app.tick % 4 < 2 && grid::has_collision(fr);
@@ -114,10 +114,10 @@ pub fn render(app: &App, f: &mut Frame, area: Rect) {
             let alive: Vec<_> = fr.agents.iter().filter(|a| a.alive).collect();
             let mut outline = Vec::new();
             let mut who = String::new();
-            if let (Some(env), false) = (&app.probe, alive.is_empty()) {
+            if !alive.is_empty() {
                 let a = alive[app.train_sel % alive.len()];
                 if let Some(pos) = a.pos {
-                    outline = grid::window(|c| env.grid_origin(c), pos, env.vision().unwrap_or(0));
+                    outline = grid::window(scene, pos, scene.map.map_or(0, |m| m.vision));
                 }
                 who = format!("selected: slot {} {}", a.slot, a.label);
             }
