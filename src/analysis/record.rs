@@ -15,13 +15,15 @@
 //! state h and the outgoing communication vector of every hop that sends one (C h + b_C for the
 //! linear cell, raw h for LSTM and the deep cell), with its norm.
 //!
-//! Version 1 is version 2 without `scene`.
+//! Version 1 is version 2 without `scene`; [`EpisodeFile::from_json`] reads it by rebuilding the
+//! geometry from the header's `task`.
 
 use crate::envs::render::{CellStyle, GridCell, Scene, TextGrid};
 use crate::model::controller::column;
-use crate::train::Trainer;
 use crate::train::rollout::StepView;
+use crate::train::{TaskConfig, Trainer};
 use serde::{Deserialize, Serialize};
+use thiserror::Error;
 
 /// The recorded-episode format this build writes and the newest it reads.
 pub const FORMAT_VERSION: u32 = 2;
@@ -81,6 +83,55 @@ pub struct EpisodeFile {
     pub run: Option<String>,
     pub scene: Scene,
     pub episodes: Vec<EpisodeRecord>,
+}
+
+/// Why a recorded-episode file cannot be read.
+#[derive(Debug, Error)]
+pub enum RecordingError {
+    #[error("not a recorded-episode file: {0}")]
+    Corrupt(String),
+    #[error(
+        "recorded episodes of a newer format (version {found}); this build reads versions 1 to {FORMAT_VERSION}"
+    )]
+    Newer { found: u64 },
+    #[error(
+        "recorded episodes of format version 1 carry no geometry, and their task cannot rebuild it: {0}"
+    )]
+    OldTask(String),
+}
+
+impl EpisodeFile {
+    /// Parse a recorded-episode file of any version up to [`FORMAT_VERSION`], returned in the
+    /// current format. Version 1 files have no `scene`: the geometry is a function of the task
+    /// configuration alone, so it is rebuilt from their `task`.
+    pub fn from_json(bytes: &[u8]) -> Result<EpisodeFile, RecordingError> {
+        let corrupt = |e: serde_json::Error| RecordingError::Corrupt(e.to_string());
+        let mut doc: serde_json::Value = serde_json::from_slice(bytes).map_err(corrupt)?;
+        let found = doc
+            .get("format_version")
+            .ok_or_else(|| RecordingError::Corrupt("no `format_version`".into()))?
+            .as_u64()
+            .ok_or_else(|| RecordingError::Corrupt("`format_version` is not a number".into()))?;
+        match found {
+            0 => return Err(RecordingError::Corrupt("format version 0".into())),
+            1 => {
+                let task: TaskConfig = serde_json::from_value(doc["task"].clone())
+                    .map_err(|e| RecordingError::OldTask(e.to_string()))?;
+                crate::train::trainer::validate_task(&task)
+                    .map_err(|e| RecordingError::OldTask(e.to_string()))?;
+                let scene = crate::train::trainer::make_env(&task).view().scene();
+                let scene = serde_json::to_value(scene).map_err(corrupt)?;
+                if let Some(obj) = doc.as_object_mut() {
+                    obj.insert("scene".into(), scene);
+                }
+            }
+            v if v > FORMAT_VERSION as u64 => return Err(RecordingError::Newer { found }),
+            _ => {}
+        }
+        let mut file: EpisodeFile = serde_json::from_value(doc).map_err(corrupt)?;
+        file.format_version = FORMAT_VERSION;
+        Ok(file)
+    }
 }
 
 fn style_code(s: CellStyle) -> (char, u8) {
