@@ -8,6 +8,7 @@
 //! vocabulary, see original-code-notes section 1). The model's encoder consumes them as an
 //! embedding bag, which equals multiplying the binary vector but is far cheaper.
 
+pub mod combat;
 pub mod levers;
 pub mod render;
 pub mod traffic;

@@ -1,0 +1,115 @@
+//! The combat map as a text grid, for the TUI and `commnet play`.
+
+use super::{Combat, Outcome, Team};
+use crate::envs::render::{CellStyle, TextGrid};
+
+/// Characters per map cell: a unit's label and health, e.g. ` A3:2`.
+pub const CELL_CHARS: usize = 5;
+
+impl Combat {
+    /// Top-left grid position (row, column) of a map cell in [`Combat::draw`]'s grid, or `None`
+    /// off the map.
+    pub fn cell_origin(&self, (y, x): (i32, i32)) -> Option<(usize, usize)> {
+        let s = self.config().size as i32;
+        ((1..=s).contains(&y) && (1..=s).contains(&x))
+            .then(|| ((y - 1) as usize, (x - 1) as usize * CELL_CHARS))
+    }
+
+    /// Draw the map, 5 characters per cell, one row per map row, then two status rows.
+    ///
+    /// An empty cell is `  .  `. A unit in play shows its label, `A{k}` for the model's
+    /// marines and `B{k}` for the bots (lower-case `a`/`b` while cooling down), and its health
+    /// after a colon: ` A3:2`. When several units in play share a cell the lowest-numbered is
+    /// shown and the colon becomes `+`. Units out of play are not drawn. Marines take their
+    /// slot's colour, bots the block style.
+    pub fn draw(&self) -> TextGrid {
+        let size = self.config().size;
+        let mut g = TextGrid::new((size * CELL_CHARS).max(60), size + 2);
+        for y in 1..=size as i32 {
+            for x in 1..=size as i32 {
+                if let Some((row, col)) = self.cell_origin((y, x)) {
+                    g.put_str(row, col, "  .  ", CellStyle::Road);
+                }
+            }
+        }
+        let units = self.units();
+        for (k, u) in units.iter().enumerate() {
+            let first = units
+                .iter()
+                .position(|o| !o.killed && o.cell == u.cell)
+                .is_some_and(|f| f == k);
+            if u.killed || !first {
+                continue;
+            }
+            let shared = units
+                .iter()
+                .filter(|o| !o.killed && o.cell == u.cell)
+                .count()
+                > 1;
+            let mut label = self.unit_label(k);
+            if u.cooldown > 0 {
+                label = label.to_lowercase();
+            }
+            let text = format!(
+                "{:>5}",
+                format!("{label}{}{}", if shared { '+' } else { ':' }, u.hp)
+            );
+            let style = match self.team_of(k) {
+                Team::Model => CellStyle::Car {
+                    color_index: k.min(u8::MAX as usize) as u8,
+                },
+                Team::Bots => CellStyle::Block,
+            };
+            if let Some((row, col)) = self.cell_origin(u.cell) {
+                g.put_str(row, col, &text, style);
+            }
+        }
+        let state = match self.outcome() {
+            Outcome::Running => "running",
+            Outcome::Win => "won",
+            Outcome::Loss => "lost",
+            Outcome::Draw => "draw",
+            Outcome::TimeOut => "time-out (draw)",
+        };
+        g.put_str(
+            size,
+            0,
+            &format!(
+                "step {}/{}  A: {} up, hp {}  B: {} up, hp {}  {state}",
+                self.steps_done(),
+                self.config().max_steps,
+                self.alive(Team::Model),
+                self.health(Team::Model),
+                self.alive(Team::Bots),
+                self.health(Team::Bots),
+            ),
+            CellStyle::Highlight,
+        );
+        g.put_str(
+            size + 1,
+            0,
+            "A marines, B bots; a/b cooling down; :hp, +hp stacked",
+            CellStyle::Road,
+        );
+        g
+    }
+
+    /// One slot's marine in words: label, health, cooldown and cell, or that it is down.
+    pub fn describe_unit(&self, unit: usize) -> String {
+        let Some(u) = self.units().get(unit) else {
+            return String::new();
+        };
+        if u.killed {
+            format!("{} down", self.unit_label(unit))
+        } else {
+            format!(
+                "{} hp {} cd {} at ({}, {})",
+                self.unit_label(unit),
+                u.hp,
+                u.cooldown,
+                u.cell.0,
+                u.cell.1
+            )
+        }
+    }
+}

@@ -1,0 +1,70 @@
+//! The [`Env`] adapter of [`Combat`]: every method forwards to the game's inherent API, so
+//! that the adapter alone follows changes of the trait.
+
+use super::{CELL_CHARS, Combat, Outcome};
+use crate::envs::render::TextGrid;
+use crate::envs::{Env, EnvSpec};
+
+impl Env for Combat {
+    fn spec(&self) -> &EnvSpec {
+        self.env_spec()
+    }
+
+    fn reset(&mut self, seed: u64) {
+        self.start(seed);
+    }
+
+    /// A marine is active while the game runs and it is in play: dead marines are masked out
+    /// of communication, the loss and the baseline.
+    fn active(&self, slot: usize) -> bool {
+        self.is_active(slot)
+    }
+
+    fn observe(&self, slot: usize, out: &mut Vec<u32>) {
+        self.observe_into(slot, out);
+    }
+
+    fn position(&self, slot: usize) -> Option<(i32, i32)> {
+        self.is_active(slot).then(|| self.units()[slot].cell)
+    }
+
+    /// One step; every slot gets [`Combat::step_reward`] (zero with the code's terminal-only
+    /// reward).
+    fn step(&mut self, actions: &[usize], rewards: &mut [f32]) -> bool {
+        let over = self.advance(actions);
+        let r = self.step_reward();
+        rewards.iter_mut().for_each(|x| *x = r);
+        over
+    }
+
+    /// Every slot of the team, dead or alive, gets [`Combat::terminal_reward`].
+    fn terminal_rewards(&self, rewards: &mut [f32]) {
+        let r = self.terminal_reward();
+        rewards.iter_mut().for_each(|x| *x = r);
+    }
+
+    /// A win: only the model's team has survivors.
+    fn success(&self) -> bool {
+        self.outcome() == Outcome::Win
+    }
+
+    fn render(&self) -> TextGrid {
+        self.draw()
+    }
+
+    fn describe(&self, slot: usize) -> String {
+        self.describe_unit(slot)
+    }
+
+    fn grid_origin(&self, cell: (i32, i32)) -> Option<(usize, usize, usize)> {
+        self.cell_origin(cell).map(|(r, c)| (r, c, CELL_CHARS))
+    }
+
+    fn vision(&self) -> Option<i32> {
+        Some(self.config().vision as i32)
+    }
+
+    fn action_names(&self) -> Vec<String> {
+        self.action_labels()
+    }
+}
