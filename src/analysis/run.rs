@@ -136,6 +136,11 @@ pub fn analyze(
         levers: None,
     };
     match &tr.cfg.task {
+        TaskConfig::Combat(_) => {
+            return Err(err(
+                "the communication analysis covers the levers and traffic tasks only".into(),
+            ));
+        }
         TaskConfig::Levers(_) => {
             if opts.agents.is_some() {
                 return Err(err("--agents applies to the traffic junction only".into()));

@@ -1,6 +1,7 @@
 //! The experiment configuration: one serde struct with defaults, saved beside every run, plus
 //! `--set key=value` overrides that reject unknown keys by name.
 
+use crate::envs::combat::CombatConfig;
 use crate::envs::levers::LeversConfig;
 use crate::envs::traffic::TrafficConfig;
 use crate::model::ModelConfig;
@@ -14,6 +15,7 @@ use thiserror::Error;
 pub enum TaskConfig {
     Levers(LeversConfig),
     Traffic(TrafficConfig),
+    Combat(CombatConfig),
 }
 
 impl TaskConfig {
@@ -21,6 +23,7 @@ impl TaskConfig {
         match self {
             TaskConfig::Levers(_) => "levers",
             TaskConfig::Traffic(_) => "traffic",
+            TaskConfig::Combat(_) => "combat",
         }
     }
 }

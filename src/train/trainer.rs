@@ -6,6 +6,7 @@ use super::config::{BaselineConfig, ExperimentConfig, Method, OptimizerConfig, T
 use super::rollout::{Shard, ShardStats, StepView, UpdatePlan};
 use super::seeds;
 use crate::envs::Env;
+use crate::envs::combat::Combat;
 use crate::envs::levers::Levers;
 use crate::envs::traffic::TrafficJunction;
 use crate::model::{Controller, ModelConfigError, TaskShape};
@@ -110,6 +111,9 @@ pub fn make_env(task: &TaskConfig) -> Box<dyn Env> {
         TaskConfig::Traffic(c) => {
             Box::new(TrafficJunction::new(c.clone()).expect("validated by validate_task"))
         }
+        TaskConfig::Combat(c) => {
+            Box::new(Combat::new(c.clone()).expect("validated by validate_task"))
+        }
     }
 }
 
@@ -120,6 +124,7 @@ pub fn validate_task(task: &TaskConfig) -> Result<(), TrainError> {
         TaskConfig::Traffic(c) => c
             .validate()
             .map_err(|e| TrainError::Config(format!("task.{e}"))),
+        TaskConfig::Combat(c) => c.validate().map_err(|e| TrainError::Config(e.to_string())),
     }
 }
 

@@ -1,0 +1,104 @@
+//! The combat task through the trainer: presets, configuration errors, and a short run that
+//! learns.
+
+use commnet::train::{ExperimentConfig, Trainer, presets};
+
+fn combat_presets() -> Vec<&'static str> {
+    presets::names()
+        .into_iter()
+        .filter(|n| n.starts_with("combat-"))
+        .collect()
+}
+
+#[test]
+fn every_table_3_cell_has_a_preset() {
+    let names = combat_presets();
+    assert_eq!(names.len(), 18, "{names:?}");
+    for kind in ["independent", "fc", "discrete", "commnet"] {
+        for module in ["mlp", "rnn", "lstm"] {
+            assert!(names.contains(&format!("combat-{kind}-{module}").as_str()));
+        }
+    }
+    for variant in ["m3", "m10", "vision2"] {
+        for kind in ["independent", "commnet"] {
+            assert!(names.contains(&format!("combat-{variant}-{kind}-mlp").as_str()));
+        }
+    }
+    for name in names {
+        let c = presets::load(name).unwrap();
+        let cell = c.paper_cell.clone().unwrap();
+        assert!(
+            cell.starts_with("Table 3") && cell.contains("win rate"),
+            "{name}: {cell}"
+        );
+        assert_eq!(c.task.label(), "combat");
+        assert_eq!(c.train.epochs * c.train.updates_per_epoch, 30_000, "{name}");
+        assert_eq!(c.train.curriculum, None, "{name}");
+    }
+}
+
+fn combat(sets: &[&str]) -> Result<Trainer, String> {
+    let sets: Vec<String> = sets.iter().map(|s| s.to_string()).collect();
+    let cfg = presets::load("combat-commnet-mlp")
+        .unwrap()
+        .with_overrides(&sets)
+        .map_err(|e| e.to_string())?;
+    Trainer::new(cfg, 1).map_err(|e| e.to_string())
+}
+
+#[test]
+fn bad_combat_settings_are_named() {
+    let e = combat(&["task.agents=0"]).err().unwrap();
+    assert!(e.contains("task.agents"), "{e}");
+    let e = combat(&["task.vision=8"]).err().unwrap();
+    assert!(e.contains("task.vision") && e.contains("17x17"), "{e}");
+    let e = combat(&["task.fog=1"]).err().unwrap();
+    assert!(e.contains("task.fog") && e.contains("bot_target"), "{e}");
+    let e = combat(&["task.shoot_slots=teammates"]).err().unwrap();
+    assert!(
+        e.contains("task.shoot_slots") && e.contains("enemies"),
+        "{e}"
+    );
+    // Twenty a side builds (the released code stops at ten).
+    let t = combat(&["task.agents=20", "train.episodes_per_update=2"]).unwrap();
+    assert_eq!(t.cfg.task.label(), "combat");
+}
+
+/// A small game where a short run visibly pays: 2 a side on a 5x5 map, starting close, with
+/// 5x5 sight (so the marines see their targets) and 10 steps.
+fn small(seed: u64) -> ExperimentConfig {
+    presets::load("combat-commnet-mlp")
+        .unwrap()
+        .with_overrides(&[
+            "task.agents=2".into(),
+            "task.size=5".into(),
+            "task.vision=2".into(),
+            "task.dispersion=1".into(),
+            "task.max_steps=10".into(),
+            "model.hidden=16".into(),
+            "train.episodes_per_update=64".into(),
+            "train.shard_episodes=64".into(),
+            "train.optimizer.lr=0.01".into(),
+            format!("seed={seed}"),
+        ])
+        .unwrap()
+}
+
+#[test]
+fn a_short_run_learns_to_fight() {
+    // Tuned on seed 1 (the team reward rose by about 0.3 in 150 updates); checked on seed 3.
+    let mut t = Trainer::new(small(3), 1).unwrap();
+    let before = t.evaluate(500, 9, 0.0);
+    for _ in 0..150 {
+        t.update_once().unwrap();
+    }
+    let after = t.evaluate(500, 9, 0.0);
+    assert!(
+        after.reward > before.reward + 0.12 && after.success > before.success,
+        "reward {:.3} -> {:.3}, win rate {:.3} -> {:.3}",
+        before.reward,
+        after.reward,
+        before.success,
+        after.success
+    );
+}
