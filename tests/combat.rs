@@ -102,3 +102,44 @@ fn a_short_run_learns_to_fight() {
         after.success
     );
 }
+
+#[test]
+fn the_workbench_draws_a_combat_game() {
+    use commnet::tui::app::App;
+    use ratatui::Terminal;
+    use ratatui::backend::TestBackend;
+    use std::time::{Duration, Instant};
+    let cfg = presets::load("combat-commnet-mlp")
+        .unwrap()
+        .with_overrides(&["train.episodes_per_update=4".into()])
+        .unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let mut app = App::new(dir.path().to_path_buf(), 1, cfg, None);
+    let start = Instant::now();
+    while app.snapshot.is_none() {
+        assert!(start.elapsed() < Duration::from_secs(120), "no snapshot");
+        std::thread::sleep(Duration::from_millis(10));
+        app.poll_worker();
+    }
+    let mut t = Terminal::new(TestBackend::new(140, 40)).unwrap();
+    t.draw(|f| commnet::tui::ui::render(&app, f)).unwrap();
+    let buf = t.backend().buffer();
+    let screen: String = (0..buf.area.height)
+        .map(|y| {
+            (0..buf.area.width)
+                .map(|x| buf[(x, y)].symbol())
+                .collect::<String>()
+        })
+        .collect::<Vec<_>>()
+        .join("\n");
+    app.quit();
+    assert!(screen.contains("Table 3 (left), CommNet, MLP"), "{screen}");
+    // The live episode shows the map, both teams and the status row. (The train view clips
+    // the map to 58 columns, so the rightmost three of the 15 cells may be hidden.)
+    assert!(
+        screen.contains("step 0/40  A: 5 up, hp 15  B: 5 up, hp 15  running"),
+        "{screen}"
+    );
+    let shown = |team: char| (1..=5).any(|k| screen.contains(&format!("{team}{k}:3")));
+    assert!(shown('A') && shown('B'), "{screen}");
+}
