@@ -50,6 +50,30 @@ fn an_out_of_range_shot_costs_the_cooldown() {
 }
 
 #[test]
+fn a_dead_target_can_still_be_shot() {
+    // The second bot is down on the marine's right; the shot spends the cooldown and takes its
+    // health below zero. The first bot, far away, keeps the game going.
+    let mut g = scene(
+        m(2),
+        &[
+            ((5, 5), 3, 0),
+            ((1, 1), 3, 0),
+            ((15, 15), 3, 0),
+            ((5, 6), 0, 0),
+        ],
+        &[0, 1, 2, 3],
+    );
+    assert!(!g.advance(&[shoot(3), ACTION_STAY]));
+    assert_eq!(g.units()[0], unit((5, 5), 3, 1));
+    assert_eq!(g.units()[3], unit((5, 6), -1, 0));
+    assert_eq!(
+        g.health(Team::Bots),
+        3,
+        "a dead bot's health does not count"
+    );
+}
+
+#[test]
 fn no_shot_during_the_cooldown_and_one_the_step_after() {
     let mut g = scene(m(1), &[((5, 5), 3, 0), ((5, 6), 3, 0)], &[0, 1]);
     // Step 1: both fire (the marine first), both are hit.
