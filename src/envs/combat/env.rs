@@ -1,9 +1,9 @@
-//! The [`Env`] adapter of [`Combat`]: every method forwards to the game's inherent API, so
-//! that the adapter alone follows changes of the trait.
+//! The [`Env`] and [`EnvView`] adapters of [`Combat`]: every method forwards to the game's
+//! inherent API, so that the adapters alone follow changes of the traits.
 
 use super::{CELL_CHARS, Combat, Outcome};
-use crate::envs::render::TextGrid;
-use crate::envs::{Env, EnvSpec};
+use crate::envs::render::{MapGeometry, Scene, TextGrid};
+use crate::envs::{Env, EnvSpec, EnvView};
 
 impl Env for Combat {
     fn spec(&self) -> &EnvSpec {
@@ -48,23 +48,32 @@ impl Env for Combat {
         self.outcome() == Outcome::Win
     }
 
+    fn view(&self) -> &dyn EnvView {
+        self
+    }
+}
+
+impl EnvView for Combat {
+    /// The 15 x 15 map drawn [`CELL_CHARS`] characters per cell (the status rows below it are
+    /// not cells), with the marines' vision radius and the action labels.
+    fn scene(&self) -> Scene {
+        let size = self.config().size as i32;
+        Scene {
+            map: Some(MapGeometry {
+                height: size,
+                width: size,
+                cell_chars: CELL_CHARS,
+                vision: self.config().vision as i32,
+            }),
+            action_names: self.action_labels(),
+        }
+    }
+
     fn render(&self) -> TextGrid {
         self.draw()
     }
 
     fn describe(&self, slot: usize) -> String {
         self.describe_unit(slot)
-    }
-
-    fn grid_origin(&self, cell: (i32, i32)) -> Option<(usize, usize, usize)> {
-        self.cell_origin(cell).map(|(r, c)| (r, c, CELL_CHARS))
-    }
-
-    fn vision(&self) -> Option<i32> {
-        Some(self.config().vision as i32)
-    }
-
-    fn action_names(&self) -> Vec<String> {
-        self.action_labels()
     }
 }
