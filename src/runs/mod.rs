@@ -22,8 +22,10 @@
 
 pub mod archive;
 pub mod atomic;
+mod checkpoints;
 pub mod error;
 pub mod list;
+mod metrics;
 pub mod run_dir;
 pub mod status;
 mod versioned;
