@@ -5,9 +5,20 @@
 //! checkpoint is written atomically. A crash between the two leaves one metrics line more than
 //! the checkpoint knows; [`Session::resume`] drops such lines and replays the epoch, which the
 //! seed derivation makes identical, so a resumed run's metrics equal an uninterrupted run's.
+//!
+//! A session that writes (a new run, a resume, a restart) holds the run's writer lock
+//! ([`RunLock`]) for its whole life, so a run never has two writers. Before resuming, the
+//! checkpoint, `metrics.jsonl` and `status.json` are checked against each other
+//! ([`reconcile`]): where they disagree (history missing, repeated or ahead of the checkpoint) the
+//! resume is refused with what was found, and only an explicit [`Session::restart`] starts over.
+
+pub mod limits;
+mod reconcile;
+
+pub use limits::{LimitError, check_config, check_episodes, check_threads};
 
 use crate::nn::Mat;
-use crate::runs::{NamedTensor, NamedTensorRef, RunDir, RunError, RunState, RunStatus};
+use crate::runs::{NamedTensor, NamedTensorRef, RunDir, RunError, RunLock, RunState, RunStatus};
 use crate::train::ExperimentConfig;
 use crate::train::trainer::{EpochMetrics, EvalReport, TrainError, Trainer, TrainerState};
 use serde::{Deserialize, Serialize};
@@ -25,6 +36,20 @@ pub enum SessionError {
     Checkpoint { path: String, detail: String },
     #[error("run {0} has no checkpoint yet: train it first")]
     NoCheckpoint(String),
+    #[error(transparent)]
+    Limit(#[from] LimitError),
+    #[error("run {0} was opened for reading only; resume it to train it")]
+    ReadOnly(String),
+    /// The run's files disagree; resuming would lose or repeat history.
+    #[error(
+        "run {run} cannot be resumed without losing history: {found}. \
+         `commnet train --resume {run} --restart` would start it over at epoch 0, discarding {discard}"
+    )]
+    Inconsistent {
+        run: String,
+        found: String,
+        discard: String,
+    },
 }
 
 /// The `meta` object of a checkpoint archive.
@@ -48,6 +73,9 @@ pub enum TrainOutcome {
 pub struct Session {
     pub run: RunDir,
     pub trainer: Trainer,
+    /// The writer lock, held by sessions that write the run (`None` for a read-only
+    /// [`Session::open`]).
+    lock: Option<RunLock>,
 }
 
 fn ckpt_err(run: &RunDir, detail: impl Into<String>) -> SessionError {
@@ -69,41 +97,99 @@ impl Session {
         cfg: ExperimentConfig,
         threads: usize,
     ) -> Result<Self, SessionError> {
+        check_config(&cfg, threads)?;
         let trainer = Trainer::new(cfg, threads)?;
         let run =
             RunDir::create_unique(base, &format!("{}-s{}", trainer.cfg.name, trainer.cfg.seed))?;
+        let lock = RunLock::acquire(&run)?;
         run.write_config(&trainer.cfg)?;
         run.write_status(&RunStatus::now(RunState::Running, 0, 0, None))?;
-        Ok(Self { run, trainer })
+        Ok(Self {
+            run,
+            trainer,
+            lock: Some(lock),
+        })
     }
 
-    /// Reopen a saved run with its latest checkpoint (or from scratch if it has none), dropping
-    /// metrics lines recorded after that checkpoint.
+    /// Reopen a saved run with its latest checkpoint (or from scratch if it has none and has
+    /// recorded nothing yet), dropping the one metrics line a crash may have recorded after that
+    /// checkpoint. Takes the run's writer lock ([`RunError::Locked`] if another process trains
+    /// it) and refuses with [`SessionError::Inconsistent`] when checkpoint, metrics and status
+    /// disagree.
     pub fn resume(base: &Path, name_or_path: &str, threads: usize) -> Result<Self, SessionError> {
         let run = RunDir::resolve(base, name_or_path)?;
+        let lock = RunLock::acquire(&run)?;
+        let status = run.read_status()?;
         let cfg: ExperimentConfig = run.read_config()?;
+        check_config(&cfg, threads)?;
         let mut trainer = Trainer::new(cfg, threads)?;
-        if run.has_checkpoint() {
+        let metrics = run.read_metrics::<serde_json::Value>()?;
+        let has_checkpoint = run.has_checkpoint();
+        if has_checkpoint {
             load_into(&run, &mut trainer)?;
         }
-        let kept = trainer.epoch;
-        let have = run.read_metrics::<serde_json::Value>()?.len();
-        if have > kept {
-            run.truncate_metrics(kept)?;
+        let keep = reconcile::lines_to_keep(
+            run.id(),
+            &reconcile::Found {
+                checkpoint: has_checkpoint.then_some(reconcile::CheckpointAt {
+                    epoch: trainer.epoch,
+                    update: trainer.update,
+                    epoch_updates: trainer.progress.updates as u64,
+                }),
+                metrics: &metrics,
+                status: status.as_ref(),
+            },
+        )?;
+        if metrics.len() > keep {
+            run.truncate_metrics(keep)?;
         }
-        Ok(Self { run, trainer })
+        Ok(Self {
+            run,
+            trainer,
+            lock: Some(lock),
+        })
+    }
+
+    /// Start a saved run over at epoch 0 with its saved configuration, discarding its
+    /// checkpoints and metrics (the explicit way out of a refused [`Session::resume`]).
+    pub fn restart(base: &Path, name_or_path: &str, threads: usize) -> Result<Self, SessionError> {
+        let run = RunDir::resolve(base, name_or_path)?;
+        let lock = RunLock::acquire(&run)?;
+        // A newer-format status is refused here too: this build must not rewrite it.
+        run.read_status()?;
+        let cfg: ExperimentConfig = run.read_config()?;
+        check_config(&cfg, threads)?;
+        let trainer = Trainer::new(cfg, threads)?;
+        run.remove_checkpoints()?;
+        run.truncate_metrics(0)?;
+        run.write_status(&RunStatus::now(RunState::Running, 0, 0, None))?;
+        Ok(Self {
+            run,
+            trainer,
+            lock: Some(lock),
+        })
+    }
+
+    /// Whether this session holds the run's writer lock.
+    pub fn is_writer(&self) -> bool {
+        self.lock.is_some()
     }
 
     /// Open a run's latest checkpoint for evaluation or playback (no metrics are touched).
     pub fn open(base: &Path, name_or_path: &str, threads: usize) -> Result<Self, SessionError> {
         let run = RunDir::resolve(base, name_or_path)?;
         let cfg: ExperimentConfig = run.read_config()?;
+        check_config(&cfg, threads)?;
         let mut trainer = Trainer::new(cfg, threads)?;
         if !run.has_checkpoint() {
             return Err(SessionError::NoCheckpoint(run.id().to_string()));
         }
         load_into(&run, &mut trainer)?;
-        Ok(Self { run, trainer })
+        Ok(Self {
+            run,
+            trainer,
+            lock: None,
+        })
     }
 
     /// Write the trainer's state as the run's checkpoint (atomically, keeping the previous one).
@@ -153,6 +239,9 @@ impl Session {
         mut on_epoch: impl FnMut(&EpochMetrics, &Trainer),
         mut on_update: impl FnMut(&Trainer, u64, &crate::train::rollout::ShardStats),
     ) -> Result<TrainOutcome, SessionError> {
+        if self.lock.is_none() {
+            return Err(SessionError::ReadOnly(self.run.id().to_string()));
+        }
         let total = self.trainer.cfg.train.epochs;
         while self.trainer.epoch < total {
             let res = self.trainer.run_epoch(stop, &mut on_update);
@@ -217,22 +306,9 @@ impl Session {
             greedy,
             report: &r,
         };
-        let path = self.run.path().join("evals.jsonl");
-        append_line(&path, &line).map_err(|e| RunError::Io { path, source: e })?;
+        self.run.append_eval(&line)?;
         Ok(r)
     }
-}
-
-fn append_line<T: Serialize>(path: &Path, v: &T) -> std::io::Result<()> {
-    use std::io::Write;
-    let mut f = std::fs::OpenOptions::new()
-        .create(true)
-        .append(true)
-        .open(path)?;
-    let mut s = serde_json::to_string(v).map_err(std::io::Error::other)?;
-    s.push('\n');
-    f.write_all(s.as_bytes())?;
-    f.sync_data()
 }
 
 fn load_into(run: &RunDir, trainer: &mut Trainer) -> Result<(), SessionError> {

@@ -1,6 +1,6 @@
 //! The headless commands: train, eval, runs, presets, play, analyze.
 
-use super::{AnalyzeArgs, EvalArgs, PlayArgs, TrainArgs, TuiArgs, threads};
+use super::{AnalyzeArgs, EvalArgs, PlayArgs, TrainArgs, TuiArgs, out, threads};
 use anyhow::{Context, Result, bail};
 use commnet::runs::list_runs;
 use commnet::session::{Session, TrainOutcome};
@@ -12,6 +12,8 @@ use std::time::Instant;
 
 /// Raise `stop` on Ctrl-C: training finishes the current update, saves a checkpoint of that
 /// exact point (all metrics are already on disk) and exits cleanly. A second Ctrl-C exits at once.
+///
+/// SIGTERM and SIGHUP (`kill PID`, a closed terminal) stop training the same way.
 fn install_ctrlc() -> Arc<AtomicBool> {
     let stop = Arc::new(AtomicBool::new(false));
     let s = stop.clone();
@@ -25,22 +27,32 @@ fn install_ctrlc() -> Arc<AtomicBool> {
 }
 
 pub fn train(dir: &Path, a: &TrainArgs) -> Result<()> {
-    let t = threads(a.threads);
+    let t = threads(a.threads)?;
     let mut session = if let Some(run) = &a.resume {
         if !a.sets.is_empty() || a.seed.is_some() {
             bail!(
                 "--resume continues a run with its saved configuration: --set and --seed cannot change it"
             );
         }
-        let s =
-            Session::resume(dir, run, t).with_context(|| format!("cannot resume run `{run}`"))?;
-        println!(
-            "resuming {} at epoch {} (update {})",
-            s.run.path().display(),
-            s.trainer.epoch,
-            s.trainer.update
-        );
-        s
+        if a.restart {
+            let s = Session::restart(dir, run, t)
+                .with_context(|| format!("cannot restart run `{run}`"))?;
+            outln!(
+                "restarting {} at epoch 0 (its checkpoints and metrics are discarded)",
+                s.run.path().display()
+            );
+            s
+        } else {
+            let s = Session::resume(dir, run, t)
+                .with_context(|| format!("cannot resume run `{run}`"))?;
+            outln!(
+                "resuming {} at epoch {} (update {})",
+                s.run.path().display(),
+                s.trainer.epoch,
+                s.trainer.update
+            );
+            s
+        }
     } else {
         let name = a.preset.as_deref().unwrap_or(presets::DEFAULT_PRESET);
         let mut cfg = presets::load(name)?;
@@ -49,7 +61,7 @@ pub fn train(dir: &Path, a: &TrainArgs) -> Result<()> {
         }
         let cfg = cfg.with_overrides(&a.sets)?;
         let s = Session::create(dir, cfg, t).context("cannot create the run")?;
-        println!(
+        outln!(
             "run {} ({}), seed {}, {} threads",
             s.run.path().display(),
             s.trainer
@@ -68,10 +80,12 @@ pub fn train(dir: &Path, a: &TrainArgs) -> Result<()> {
     let quiet = a.quiet;
     let started = Instant::now();
     let mut last_print = Instant::now();
+    let stop_on_closed_pipe = stop.clone();
     let outcome = session.train(
         &stop,
         |m, _| {
-            println!(
+            // A closed pipe (`| head`) stops training as Ctrl-C does: checkpoint saved, quietly.
+            let shown = out::try_line(format_args!(
                 "epoch {:>4}/{epochs}  score {:.3}{}  success {:.3}  reward {:>8.3}  base.loss {:.4}{}  {:.0} ep/s  {:.0} agent-steps/s  {:.1}s",
                 m.epoch,
                 m.score,
@@ -83,7 +97,10 @@ pub fn train(dir: &Path, a: &TrainArgs) -> Result<()> {
                 m.episodes_per_s,
                 m.agent_steps_per_s,
                 m.wall_s
-            );
+            ));
+            if !shown {
+                stop_on_closed_pipe.store(true, Ordering::SeqCst);
+            }
         },
         |_, i, _| {
             if !quiet && last_print.elapsed().as_secs_f64() > 2.0 {
@@ -93,13 +110,13 @@ pub fn train(dir: &Path, a: &TrainArgs) -> Result<()> {
         },
     )?;
     match outcome {
-        TrainOutcome::Finished => println!(
+        TrainOutcome::Finished => outln!(
             "finished {} epochs in {:.1}s; run saved in {}",
             epochs,
             started.elapsed().as_secs_f64(),
             session.run.path().display()
         ),
-        TrainOutcome::Stopped => println!(
+        TrainOutcome::Stopped => outln!(
             "stopped in epoch {} after update {} (checkpoint saved); resume with: commnet train --resume {}",
             session.trainer.epoch + 1,
             session.trainer.update,
@@ -110,17 +127,17 @@ pub fn train(dir: &Path, a: &TrainArgs) -> Result<()> {
 }
 
 pub fn eval(dir: &Path, a: &EvalArgs) -> Result<()> {
-    let s = Session::open(dir, &a.run, threads(a.threads))
+    if let Some(n) = a.episodes {
+        commnet::session::check_episodes("--episodes", n)?;
+    }
+    let s = Session::open(dir, &a.run, threads(a.threads)?)
         .with_context(|| format!("cannot open run `{}`", a.run))?;
     let n = a.episodes.unwrap_or(s.trainer.cfg.train.eval_episodes);
-    if n == 0 {
-        bail!("--episodes must be at least 1");
-    }
     let start = Instant::now();
     let r = s
         .evaluate(n, a.seed, a.greedy)
         .context("cannot record the evaluation")?;
-    println!(
+    outln!(
         "run {} at epoch {}: {} fresh episodes (eval seed {}), actions {}, {:.1}s",
         s.run.id(),
         s.trainer.epoch,
@@ -135,23 +152,25 @@ pub fn eval(dir: &Path, a: &EvalArgs) -> Result<()> {
     );
     // The two lever metrics differ (notes 6, point 20); for traffic both are the success rate.
     if matches!(s.trainer.cfg.task, TaskConfig::Levers(_)) {
-        println!(
+        outln!(
             "  score        {:.4}   ((distinct-1)/(m-1), the code's Table 1 metric)",
             r.score
         );
-        println!(
+        outln!(
             "  paper score  {:.4}   (distinct/m, the paper text's metric)",
             r.paper_score
         );
     }
-    println!("  success      {:.4}", r.success);
-    println!(
+    outln!("  success      {:.4}", r.success);
+    outln!(
         "  failure      {:.4}   95% CI [{:.4}, {:.4}]",
-        r.failure, r.failure_ci95.0, r.failure_ci95.1
+        r.failure,
+        r.failure_ci95.0,
+        r.failure_ci95.1
     );
-    println!("  reward       {:.4}", r.reward);
+    outln!("  reward       {:.4}", r.reward);
     if let Some(v) = r.curriculum_value {
-        println!("  curriculum   {v:.3}");
+        outln!("  curriculum   {v:.3}");
     }
     Ok(())
 }
@@ -159,12 +178,19 @@ pub fn eval(dir: &Path, a: &EvalArgs) -> Result<()> {
 pub fn runs(dir: &Path) -> Result<()> {
     let runs = list_runs(dir);
     if runs.is_empty() {
-        println!("no saved runs in {}", dir.display());
+        outln!("no saved runs in {}", dir.display());
         return Ok(());
     }
-    println!(
+    outln!(
         "{:<40} {:<8} {:<14} {:<6} {:<9} {:>7} {:>8} {:>8}",
-        "run", "task", "model", "module", "status", "epochs", "score", "failure"
+        "run",
+        "task",
+        "model",
+        "module",
+        "status",
+        "epochs",
+        "score",
+        "failure"
     );
     for r in runs {
         match r.summary {
@@ -182,11 +208,7 @@ pub fn runs(dir: &Path) -> Result<()> {
                     .pointer("/model/module")
                     .and_then(|v| v.as_str())
                     .unwrap_or("?");
-                let status = s
-                    .status
-                    .as_ref()
-                    .map(|st| format!("{:?}", st.state).to_lowercase())
-                    .unwrap_or_else(|| "-".into());
+                let status = s.state_label();
                 let get = |k: &str| {
                     s.last_metric
                         .as_ref()
@@ -195,7 +217,7 @@ pub fn runs(dir: &Path) -> Result<()> {
                         .map(|v| format!("{v:.3}"))
                         .unwrap_or_else(|| "-".into())
                 };
-                println!(
+                outln!(
                     "{:<40} {:<8} {:<14} {:<6} {:<9} {:>7} {:>8} {:>8}",
                     r.id,
                     task,
@@ -206,8 +228,11 @@ pub fn runs(dir: &Path) -> Result<()> {
                     get("score"),
                     get("failure")
                 );
+                if let Some(d) = &s.damage {
+                    outln!("  damaged: {d}");
+                }
             }
-            Err(e) => println!("{:<40} ERROR: {e}", r.id),
+            Err(e) => outln!("{:<40} ERROR: {e}", r.id),
         }
     }
     Ok(())
@@ -216,15 +241,21 @@ pub fn runs(dir: &Path) -> Result<()> {
 pub fn list_presets() -> Result<()> {
     for name in presets::names() {
         let c = presets::load(name)?;
-        println!("{:<34} {}", name, c.paper_cell.unwrap_or_default());
+        outln!("{:<34} {}", name, c.paper_cell.unwrap_or_default());
     }
     Ok(())
 }
 
 pub fn play(dir: &Path, a: &PlayArgs) -> Result<()> {
     use commnet::analysis::record::{EpisodeFile, FORMAT_VERSION, record_episodes};
-    if a.episodes == 0 {
-        bail!("--episodes must be at least 1");
+    commnet::session::check_episodes("--episodes", a.episodes)?;
+    if let Some(path) = &a.out {
+        commnet::runs::check_output_path(path, a.force).map_err(|e| match e {
+            commnet::runs::RunError::AlreadyExists { .. } => {
+                anyhow::anyhow!("{e}; --force replaces it")
+            }
+            e => e.into(),
+        })?;
     }
     let s =
         Session::open(dir, &a.run, 1).with_context(|| format!("cannot open run `{}`", a.run))?;
@@ -241,7 +272,7 @@ pub fn play(dir: &Path, a: &PlayArgs) -> Result<()> {
             let bytes = serde_json::to_vec(&file)?;
             commnet::runs::atomic_write(path, &bytes)
                 .with_context(|| format!("cannot write {}", path.display()))?;
-            println!("wrote {} episode(s) to {}", a.episodes, path.display());
+            outln!("wrote {} episode(s) to {}", a.episodes, path.display());
         }
         None => {
             use std::fmt::Write as _;
@@ -261,11 +292,7 @@ pub fn play(dir: &Path, a: &PlayArgs) -> Result<()> {
                     r.total_reward
                 );
             }
-            use std::io::Write as _;
-            match std::io::stdout().lock().write_all(text.as_bytes()) {
-                Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => {}
-                other => other?,
-            }
+            out::text(&text);
         }
     }
     Ok(())
@@ -290,7 +317,7 @@ pub fn tui(dir: &Path, a: &TuiArgs) -> Result<()> {
             .with_context(|| format!("cannot open run `{run}`"))?;
     }
     let app =
-        commnet::tui::app::App::new(dir.to_path_buf(), threads(a.threads), cfg, a.run.clone());
+        commnet::tui::app::App::new(dir.to_path_buf(), threads(a.threads)?, cfg, a.run.clone());
     commnet::tui::run(app).context("terminal error")?;
     Ok(())
 }
@@ -298,8 +325,8 @@ pub fn tui(dir: &Path, a: &TuiArgs) -> Result<()> {
 pub fn analyze(dir: &Path, a: &AnalyzeArgs) -> Result<()> {
     use commnet::analysis::{AnalysisFile, AnalyzeOptions, analysis_path, analyze, plots, summary};
     use commnet::runs::RunDir;
-    if a.episodes == Some(0) {
-        bail!("--episodes must be at least 1");
+    if let Some(n) = a.episodes {
+        commnet::session::check_episodes("--episodes", n)?;
     }
     let run =
         RunDir::resolve(dir, &a.run).with_context(|| format!("cannot open run `{}`", a.run))?;
@@ -307,7 +334,7 @@ pub fn analyze(dir: &Path, a: &AnalyzeArgs) -> Result<()> {
     let file = if a.show {
         AnalysisFile::load(&path).context("cannot read the saved analysis")?
     } else {
-        let t = threads(a.threads);
+        let t = threads(a.threads)?;
         let s = Session::open(dir, &a.run, t)
             .with_context(|| format!("cannot open run `{}`", a.run))?;
         let opts = AnalyzeOptions {
@@ -324,18 +351,18 @@ pub fn analyze(dir: &Path, a: &AnalyzeArgs) -> Result<()> {
         let file = analyze(&s.trainer, s.run.id(), &opts)?;
         let out_dir = path.parent().context("analysis path has a folder")?;
         let saved = file.save(out_dir)?;
-        println!(
+        outln!(
             "analysed in {:.1} s; saved {} (and CSV tables beside it)",
             t0.elapsed().as_secs_f64(),
             saved.display()
         );
         file
     };
-    print!("{}", summary::summary(&file));
+    out::text(&summary::summary(&file));
     if let Some(pdir) = &a.plots {
         let written = plots::write_plots(&file, pdir).map_err(anyhow::Error::msg)?;
         for p in written {
-            println!("wrote {}", p.display());
+            outln!("wrote {}", p.display());
         }
     }
     Ok(())

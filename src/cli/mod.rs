@@ -1,6 +1,8 @@
 //! The command line: argument parsing and the headless commands. Everything here is the edge of
 //! the program: errors become `anyhow` with context, nothing below panics on user input.
 
+#[macro_use]
+pub mod out;
 pub mod bench;
 mod bench_reference;
 pub mod commands;
@@ -85,9 +87,12 @@ pub struct PlayArgs {
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
     /// Write the recorded episodes (versioned JSON, see src/analysis/record.rs) here instead of
-    /// printing them.
+    /// printing them. Never inside a run folder; an existing file only with --force.
     #[arg(long)]
     pub out: Option<PathBuf>,
+    /// Replace the --out file if it exists.
+    #[arg(long, requires = "out")]
+    pub force: bool,
 }
 
 #[derive(clap::Args, Debug)]
@@ -107,6 +112,10 @@ pub struct TrainArgs {
     /// Continue a saved run (id under --dir, or a path) exactly where its last checkpoint left it.
     #[arg(long, value_name = "RUN")]
     pub resume: Option<String>,
+    /// With --resume: start the run over at epoch 0 with its saved configuration, discarding
+    /// its checkpoints and metrics (for a run whose history cannot be resumed).
+    #[arg(long, requires = "resume")]
+    pub restart: bool,
     /// Print one line per epoch only (no per-update progress).
     #[arg(long)]
     pub quiet: bool,
@@ -181,8 +190,15 @@ pub struct BenchArgs {
     pub sets: Vec<String>,
 }
 
-/// Threads to use: the flag, or every core.
-pub fn threads(flag: Option<usize>) -> usize {
-    flag.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()))
-        .max(1)
+/// Threads to use: the flag (refused outside 1 ..= 1024), or every core.
+pub fn threads(flag: Option<usize>) -> anyhow::Result<usize> {
+    match flag {
+        Some(t) => {
+            commnet::session::check_threads(t)?;
+            Ok(t)
+        }
+        None => Ok(std::thread::available_parallelism()
+            .map_or(1, |n| n.get())
+            .clamp(1, commnet::session::limits::MAX_THREADS)),
+    }
 }

@@ -5,14 +5,14 @@
 //! every bit pattern exactly. This is a small, documented, versioned binary
 //! format instead.
 //!
-//! # Format, version 1
+//! # Format, version 2
 //!
 //! All integers are little-endian. Offsets are from the start of the file.
 //!
 //! | offset        | size  | contents                                             |
 //! |---------------|-------|------------------------------------------------------|
 //! | 0             | 8     | magic bytes `CNETCKPT` (ASCII)                       |
-//! | 8             | 4     | `u32` format version, currently `1`                  |
+//! | 8             | 4     | `u32` format version, currently `2`                  |
 //! | 12            | 8     | `u64` header length `H` in bytes                     |
 //! | 20            | `H`   | header: UTF-8 JSON, see below                        |
 //! | 20 + `H`      | `D`   | tensor data: `f32` values, little-endian (IEEE 754)  |
@@ -22,8 +22,15 @@
 //!
 //! ```json
 //! {"meta": <any JSON>,
+//!  "run": {"id": "traffic-s1", "config_hash": "9c0e..."},
 //!  "tensors": [{"name": "w1", "rows": 64, "cols": 32, "offset": 0}, ...]}
 //! ```
+//!
+//! `run` is the identity of the run the archive was saved for (its id and
+//! the hash of its `config.json`, see [`super::RunDir::identity`]), so that a
+//! checkpoint copied into another run is refused rather than trained on.
+//! Version 1 is the same layout without `run`; it is still read (such an
+//! archive simply has no identity to check).
 //!
 //! `meta` is opaque to this module (the trainer stores epoch counters,
 //! optimiser settings and so on there). Each tensor entry gives its shape and
@@ -59,7 +66,11 @@ use std::path::Path;
 use serde::{Deserialize, Serialize};
 use serde_json::Value;
 
-use super::FORMAT_VERSION;
+/// The archive layout version written by this build. Versions 1 ..= this
+/// are read; a newer one is refused ([`RunError::NewerFormat`]).
+pub const ARCHIVE_VERSION: u32 = 2;
+/// The oldest archive version this build still reads.
+pub const ARCHIVE_OLDEST: u32 = 1;
 use super::atomic::atomic_write;
 use super::error::{Result, RunError};
 
@@ -104,9 +115,28 @@ pub struct NamedTensorRef<'a> {
     pub data: &'a [f32],
 }
 
+/// Whose checkpoint an archive is: the run id and its config hash.
+#[derive(Serialize, Deserialize, Clone, Debug, PartialEq, Eq)]
+#[serde(deny_unknown_fields)]
+pub struct RunIdentity {
+    pub id: String,
+    pub config_hash: String,
+}
+
+/// A decoded archive.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Archive {
+    pub meta: Value,
+    /// `None` for a version-1 archive, which predates identities.
+    pub identity: Option<RunIdentity>,
+    pub tensors: Vec<NamedTensor>,
+}
+
 #[derive(Serialize)]
 struct HeaderOut<'a> {
     meta: &'a Value,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    run: Option<&'a RunIdentity>,
     tensors: Vec<EntryOut<'a>>,
 }
 
@@ -122,6 +152,8 @@ struct EntryOut<'a> {
 #[serde(deny_unknown_fields)]
 struct HeaderIn {
     meta: Value,
+    #[serde(default)]
+    run: Option<RunIdentity>,
     tensors: Vec<EntryIn>,
 }
 
@@ -155,6 +187,7 @@ fn tensor_bytes(rows: u64, cols: u64) -> Option<u64> {
 /// caller attaches the path.
 pub(crate) fn encode_archive(
     meta: &Value,
+    identity: Option<&RunIdentity>,
     tensors: &[NamedTensorRef<'_>],
 ) -> std::result::Result<Vec<u8>, String> {
     let mut entries = Vec::with_capacity(tensors.len());
@@ -181,6 +214,7 @@ pub(crate) fn encode_archive(
     }
     let header = serde_json::to_vec(&HeaderOut {
         meta,
+        run: identity,
         tensors: entries,
     })
     .map_err(|e| format!("cannot serialise archive header: {e}"))?;
@@ -193,7 +227,7 @@ pub(crate) fn encode_archive(
 
     let mut out = Vec::with_capacity(total);
     out.extend_from_slice(ARCHIVE_MAGIC);
-    out.extend_from_slice(&FORMAT_VERSION.to_le_bytes());
+    out.extend_from_slice(&ARCHIVE_VERSION.to_le_bytes());
     out.extend_from_slice(&(header.len() as u64).to_le_bytes());
     out.extend_from_slice(&header);
     for t in tensors {
@@ -211,7 +245,7 @@ pub(crate) fn encode_archive(
 /// Fails with [`RunError::Corrupt`] (and writes nothing) if a tensor's data
 /// length is not `rows * cols`, rather than saving an unreadable file.
 pub fn write_archive(path: &Path, meta: &Value, tensors: &[NamedTensorRef<'_>]) -> Result<()> {
-    let bytes = encode_archive(meta, tensors).map_err(|d| RunError::corrupt(path, d))?;
+    let bytes = encode_archive(meta, None, tensors).map_err(|d| RunError::corrupt(path, d))?;
     atomic_write(path, &bytes)
 }
 
@@ -220,8 +254,14 @@ pub fn write_archive(path: &Path, meta: &Value, tensors: &[NamedTensorRef<'_>]) 
 /// A missing file is [`RunError::NotFound`]; see the module docs for the
 /// checks made and the errors returned.
 pub fn read_archive(path: &Path) -> Result<(Value, Vec<NamedTensor>)> {
+    let a = read_archive_full(path)?;
+    Ok((a.meta, a.tensors))
+}
+
+/// [`read_archive`], also returning the identity the archive carries.
+pub fn read_archive_full(path: &Path) -> Result<Archive> {
     let bytes = fs::read(path).map_err(|e| RunError::io_or_not_found(path, e))?;
-    decode_archive(&bytes).map_err(|e| e.at(path))
+    decode_archive_full(&bytes).map_err(|e| e.at(path))
 }
 
 /// A decoding failure, before the path is attached.
@@ -239,12 +279,12 @@ impl DecodeError {
             DecodeError::Newer(found) => RunError::NewerFormat {
                 path: path.to_path_buf(),
                 found,
-                supported: FORMAT_VERSION,
+                supported: ARCHIVE_VERSION,
             },
             DecodeError::Older(found) => RunError::OlderFormat {
                 path: path.to_path_buf(),
                 found,
-                supported: FORMAT_VERSION,
+                supported: ARCHIVE_OLDEST,
             },
         }
     }
@@ -273,9 +313,14 @@ fn checksum_ok(bytes: &[u8]) -> bool {
     le_u64(stored) == Some(fnv1a64(body))
 }
 
+#[cfg(test)]
 pub(crate) fn decode_archive(
     bytes: &[u8],
 ) -> std::result::Result<(Value, Vec<NamedTensor>), DecodeError> {
+    decode_archive_full(bytes).map(|a| (a.meta, a.tensors))
+}
+
+pub(crate) fn decode_archive_full(bytes: &[u8]) -> std::result::Result<Archive, DecodeError> {
     let len = bytes.len();
     let min_len = (PREAMBLE_LEN + CHECKSUM_LEN) as u64;
 
@@ -290,10 +335,10 @@ pub(crate) fn decode_archive(
     }
 
     let version = bytes.get(8..12).and_then(le_u32).unwrap_or(0);
-    if version > FORMAT_VERSION {
+    if version > ARCHIVE_VERSION {
         return Err(DecodeError::Newer(version));
     }
-    if version < FORMAT_VERSION {
+    if version < ARCHIVE_OLDEST {
         return Err(DecodeError::Older(version));
     }
 
@@ -396,7 +441,16 @@ pub(crate) fn decode_archive(
             data: values,
         });
     }
-    Ok((header.meta, tensors))
+    if version == 1 && header.run.is_some() {
+        return Err(DecodeError::Corrupt(
+            "a version-1 archive cannot carry a run identity".into(),
+        ));
+    }
+    Ok(Archive {
+        meta: header.meta,
+        identity: header.run,
+        tensors,
+    })
 }
 
 #[cfg(test)]
@@ -524,7 +578,7 @@ mod tests {
         let f = fixture();
         let bytes = fs::read(&f.path).unwrap();
         assert_eq!(&bytes[0..8], b"CNETCKPT");
-        assert_eq!(u32::from_le_bytes(bytes[8..12].try_into().unwrap()), 1);
+        assert_eq!(u32::from_le_bytes(bytes[8..12].try_into().unwrap()), 2);
         let h = u64::from_le_bytes(bytes[12..20].try_into().unwrap()) as usize;
         let header: Value = serde_json::from_slice(&bytes[20..20 + h]).unwrap();
         assert_eq!(header["tensors"][0]["offset"], 0);
@@ -639,7 +693,7 @@ mod tests {
                 err,
                 RunError::NewerFormat {
                     found: 7,
-                    supported: FORMAT_VERSION,
+                    supported: ARCHIVE_VERSION,
                     ..
                 }
             ),
@@ -647,6 +701,44 @@ mod tests {
         );
         let msg = err.to_string();
         assert!(msg.contains("model.ckpt") && msg.contains("newer"), "{msg}");
+    }
+
+    #[test]
+    fn archive_version_1_without_identity_still_loads_and_with_one_is_corrupt() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("old.ckpt");
+        let data = [1.5f32, -2.0];
+        let t = [NamedTensorRef {
+            name: "w",
+            rows: 1,
+            cols: 2,
+            data: &data,
+        }];
+        let as_v1 = |identity: Option<&RunIdentity>| {
+            let mut b = encode_archive(&json!({"epoch": 3}), identity, &t).unwrap();
+            b[8..12].copy_from_slice(&1u32.to_le_bytes());
+            let n = b.len() - 8;
+            let sum = fnv1a64(&b[..n]);
+            b[n..].copy_from_slice(&sum.to_le_bytes());
+            b
+        };
+        fs::write(&p, as_v1(None)).unwrap();
+        let a = read_archive_full(&p).unwrap();
+        assert_eq!(a.meta["epoch"], 3);
+        assert_eq!(a.identity, None);
+        assert_eq!(a.tensors[0].data, data);
+        let id = RunIdentity {
+            id: "r".into(),
+            config_hash: "00".into(),
+        };
+        fs::write(&p, as_v1(Some(&id))).unwrap();
+        expect_corrupt(&p, "version-1 archive cannot carry a run identity");
+        // Version 2 keeps the identity.
+        write_archive(&p, &json!({}), &[]).unwrap();
+        assert_eq!(read_archive_full(&p).unwrap().identity, None);
+        let b = encode_archive(&json!({}), Some(&id), &t).unwrap();
+        fs::write(&p, b).unwrap();
+        assert_eq!(read_archive_full(&p).unwrap().identity, Some(id));
     }
 
     #[test]

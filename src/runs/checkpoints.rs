@@ -9,12 +9,31 @@ use std::io;
 
 use serde_json::Value;
 
-use super::archive::{NamedTensor, NamedTensorRef, encode_archive, read_archive};
+use super::archive::{
+    Archive, NamedTensor, NamedTensorRef, RunIdentity, encode_archive, fnv1a64, read_archive_full,
+};
+use super::atomic::sync_dir;
 use super::atomic::{commit_temp, write_temp};
 use super::error::{Result, RunError};
 use super::run_dir::{CHECKPOINT_FILE, CHECKPOINT_PREV_FILE, RunDir};
+use std::path::Path;
 
 impl RunDir {
+    /// This run's identity as checkpoints record it: the run id and the
+    /// FNV-1a-64 hash of its `config` object (serialised canonically), so a
+    /// checkpoint is tied to both the folder and the configuration it
+    /// trained under.
+    pub fn identity(&self) -> Result<RunIdentity> {
+        let cfg = self.read_config_value()?;
+        let bytes = serde_json::to_vec(&cfg).map_err(|e| {
+            RunError::corrupt(&self.file(super::run_dir::CONFIG_FILE), e.to_string())
+        })?;
+        Ok(RunIdentity {
+            id: self.id().to_string(),
+            config_hash: format!("{:016x}", fnv1a64(&bytes)),
+        })
+    }
+
     /// Saves a checkpoint as `checkpoint.bin` (a tensor archive, see
     /// [`super::archive`]), keeping the one it replaces as
     /// `checkpoint.prev.bin`.
@@ -26,7 +45,11 @@ impl RunDir {
     pub fn save_checkpoint(&self, meta: &Value, tensors: &[NamedTensorRef<'_>]) -> Result<()> {
         let cur = self.file(CHECKPOINT_FILE);
         let prev = self.file(CHECKPOINT_PREV_FILE);
-        let bytes = encode_archive(meta, tensors).map_err(|d| RunError::corrupt(&cur, d))?;
+        // A run without a readable config cannot be resumed anyway; its
+        // checkpoint is saved without identity rather than not at all.
+        let identity = self.identity().ok();
+        let bytes = encode_archive(meta, identity.as_ref(), tensors)
+            .map_err(|d| RunError::corrupt(&cur, d))?;
         let tmp = write_temp(&cur, &bytes)?;
         match fs::rename(&cur, &prev) {
             Ok(()) => {}
@@ -45,12 +68,17 @@ impl RunDir {
     /// naming it, not a silent fallback to older weights; use
     /// [`RunDir::load_previous_checkpoint`] to fall back deliberately.
     /// [`RunError::NotFound`] (naming `checkpoint.bin`) if there is neither.
+    ///
+    /// A checkpoint that records another run's identity (copied in from
+    /// another run) is [`RunError::ForeignCheckpoint`]; one without an
+    /// identity (archive version 1) is accepted.
     pub fn load_checkpoint(&self) -> Result<(Value, Vec<NamedTensor>)> {
-        match read_archive(&self.file(CHECKPOINT_FILE)) {
+        let cur = self.file(CHECKPOINT_FILE);
+        match self.read_own(&cur) {
             Err(RunError::NotFound { path }) => {
                 let prev = self.file(CHECKPOINT_PREV_FILE);
                 if prev.exists() {
-                    read_archive(&prev)
+                    self.read_own(&prev)
                 } else {
                     Err(RunError::NotFound { path })
                 }
@@ -59,9 +87,46 @@ impl RunDir {
         }
     }
 
-    /// Loads `checkpoint.prev.bin`, the checkpoint before the latest.
+    /// Loads `checkpoint.prev.bin`, the checkpoint before the latest (with
+    /// the same identity check).
     pub fn load_previous_checkpoint(&self) -> Result<(Value, Vec<NamedTensor>)> {
-        read_archive(&self.file(CHECKPOINT_PREV_FILE))
+        self.read_own(&self.file(CHECKPOINT_PREV_FILE))
+    }
+
+    /// Reads an archive and checks it was saved for this run.
+    fn read_own(&self, path: &Path) -> Result<(Value, Vec<NamedTensor>)> {
+        let Archive {
+            meta,
+            identity,
+            tensors,
+        } = read_archive_full(path)?;
+        if let Some(found) = identity {
+            let mine = self.identity()?;
+            if found != mine {
+                return Err(RunError::ForeignCheckpoint {
+                    path: path.to_path_buf(),
+                    found_id: found.id,
+                    found_hash: found.config_hash,
+                    id: mine.id,
+                    hash: mine.config_hash,
+                });
+            }
+        }
+        Ok((meta, tensors))
+    }
+
+    /// Removes both checkpoints (starting a run over). Missing ones are
+    /// fine.
+    pub fn remove_checkpoints(&self) -> Result<()> {
+        for f in [CHECKPOINT_FILE, CHECKPOINT_PREV_FILE] {
+            let p = self.file(f);
+            match fs::remove_file(&p) {
+                Ok(()) => {}
+                Err(e) if e.kind() == io::ErrorKind::NotFound => {}
+                Err(e) => return Err(RunError::io(&p, e)),
+            }
+        }
+        sync_dir(self.path())
     }
 
     /// Whether there is a checkpoint to load (current or previous).

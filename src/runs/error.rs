@@ -55,6 +55,47 @@ pub enum RunError {
     /// The target already exists; we never overwrite a saved run.
     #[error("{}: already exists (refusing to overwrite)", path.display())]
     AlreadyExists { path: PathBuf },
+    /// Another process holds the run's writer lock: a run has exactly one
+    /// writer, so training, resuming or deleting it must wait.
+    #[error(
+        "{}: run {id} is being trained by process {}; wait for it to finish or stop it (Ctrl-C) first",
+        path.display(),
+        pid.map_or_else(|| "(unknown pid)".to_string(), |p| p.to_string())
+    )]
+    Locked {
+        path: PathBuf,
+        id: String,
+        pid: Option<u32>,
+    },
+    /// A checkpoint saved for another run (copied in by hand): training
+    /// on it would mix two runs' histories.
+    #[error(
+        "{}: belongs to run {found_id} (config hash {found_hash}), not to this run {id} (config hash {hash}); \
+         it was copied from another run. Put the run's own checkpoint back, or start over with --restart",
+        path.display()
+    )]
+    ForeignCheckpoint {
+        path: PathBuf,
+        found_id: String,
+        found_hash: String,
+        id: String,
+        hash: String,
+    },
+    /// A file or folder of a run is a symbolic link: writing through it
+    /// would write outside the runs folder.
+    #[error(
+        "{}: is a symbolic link; refusing to write through it (replace it with a plain file or folder)",
+        path.display()
+    )]
+    Symlink { path: PathBuf },
+    /// An output file asked for inside a run folder, which holds only the
+    /// run's own files.
+    #[error(
+        "{}: is inside the run folder {}, which holds only the run's own files; write it elsewhere",
+        path.display(),
+        run.display()
+    )]
+    InsideRun { path: PathBuf, run: PathBuf },
 }
 
 /// `Result` with [`RunError`].
@@ -69,7 +110,11 @@ impl RunError {
             | RunError::NewerFormat { path, .. }
             | RunError::OlderFormat { path, .. }
             | RunError::NotFound { path }
-            | RunError::AlreadyExists { path } => path,
+            | RunError::AlreadyExists { path }
+            | RunError::Locked { path, .. }
+            | RunError::ForeignCheckpoint { path, .. }
+            | RunError::Symlink { path }
+            | RunError::InsideRun { path, .. } => path,
         }
     }
 
@@ -89,6 +134,17 @@ impl RunError {
             }
         } else {
             RunError::io(path, source)
+        }
+    }
+
+    /// [`RunError::Symlink`] if `path` is a symbolic link (a missing path
+    /// is fine: it will be created as a plain file).
+    pub(crate) fn refuse_symlink(path: &Path) -> Result<()> {
+        match std::fs::symlink_metadata(path) {
+            Ok(m) if m.file_type().is_symlink() => Err(RunError::Symlink {
+                path: path.to_path_buf(),
+            }),
+            _ => Ok(()),
         }
     }
 

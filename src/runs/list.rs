@@ -11,10 +11,11 @@ use std::time::UNIX_EPOCH;
 
 use serde_json::Value;
 
+use super::lock::RunLock;
 use super::run_dir::{
     CHECKPOINT_FILE, CHECKPOINT_PREV_FILE, CONFIG_FILE, METRICS_FILE, RunDir, STATUS_FILE,
 };
-use super::status::RunStatus;
+use super::status::{RunState, RunStatus};
 
 /// One entry of [`list_runs`].
 #[derive(Clone, Debug)]
@@ -40,6 +41,30 @@ pub struct RunSummary {
     /// Latest modification time of the run directory and its files, in
     /// seconds since the Unix epoch (0 if unknown).
     pub modified_unix: u64,
+    /// The process training the run right now (holding its writer lock).
+    pub writer_pid: Option<u32>,
+    /// What is wrong with the run's checkpoint, if anything: a damaged,
+    /// newer-format or foreign `checkpoint.bin` is shown, not hidden behind
+    /// a healthy-looking row. `None` when the checkpoint loads (or the run
+    /// has none yet).
+    pub damage: Option<String>,
+}
+
+impl RunSummary {
+    /// The state to show: `status.json`'s, except that a run left
+    /// `running` by a process that is gone (killed, crashed, power cut) is
+    /// `interrupted`; `-` without a status.
+    pub fn state_label(&self) -> &'static str {
+        match self.status.as_ref().map(|s| s.state) {
+            None => "-",
+            Some(RunState::Running) if self.writer_pid.is_none() => "interrupted",
+            Some(RunState::Running) => "running",
+            Some(RunState::Paused) => "paused",
+            Some(RunState::Finished) => "finished",
+            Some(RunState::Stopped) => "stopped",
+            Some(RunState::Failed) => "failed",
+        }
+    }
 }
 
 /// Lists the runs under `base`, sorted by id.
@@ -74,12 +99,19 @@ fn summarize(path: &Path) -> super::Result<RunSummary> {
     let mut metrics: Vec<Value> = run.read_metrics()?;
     let epochs = metrics.len();
     let last_metric = metrics.pop();
+    let damage = if run.has_checkpoint() {
+        run.load_checkpoint().err().map(|e| e.to_string())
+    } else {
+        None
+    };
     Ok(RunSummary {
         config,
         status,
         epochs,
         last_metric,
         modified_unix: modified_unix(path),
+        writer_pid: RunLock::holder(&run),
+        damage,
     })
 }
 
@@ -108,7 +140,6 @@ fn modified_unix(dir: &Path) -> u64 {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::runs::status::RunState;
     use serde_json::json;
 
     #[test]
@@ -174,6 +205,45 @@ mod tests {
         assert!(
             err.contains("config.json") && err.contains("not found"),
             "{err}"
+        );
+    }
+
+    #[test]
+    fn listing_shows_a_damaged_checkpoint_and_a_dead_running_run_as_interrupted() {
+        use crate::runs::NamedTensorRef;
+        let tmp = tempfile::tempdir().unwrap();
+        let run = RunDir::create(tmp.path(), "r").unwrap();
+        run.write_config(&json!({"agents": 3})).unwrap();
+        run.write_status(&RunStatus::now(RunState::Running, 0, 0, None))
+            .unwrap();
+        let data = [1.0f32, 2.0];
+        let t = [NamedTensorRef {
+            name: "w",
+            rows: 1,
+            cols: 2,
+            data: &data,
+        }];
+        run.save_checkpoint(&json!({}), &t).unwrap();
+        let s = list_runs(tmp.path()).remove(0).summary.unwrap();
+        assert_eq!(
+            (s.state_label(), s.damage.as_deref()),
+            ("interrupted", None)
+        );
+        let lock = RunLock::acquire(&run).unwrap();
+        let s = list_runs(tmp.path()).remove(0).summary.unwrap();
+        assert_eq!(s.state_label(), "running");
+        assert_eq!(s.writer_pid, Some(std::process::id()));
+        drop(lock);
+        let p = run.path().join(CHECKPOINT_FILE);
+        let mut bytes = fs::read(&p).unwrap();
+        let last = bytes.len() - 9;
+        bytes[last] ^= 0x40;
+        fs::write(&p, &bytes).unwrap();
+        let s = list_runs(tmp.path()).remove(0).summary.unwrap();
+        let d = s.damage.unwrap();
+        assert!(
+            d.contains("checkpoint.bin") && d.contains("checksum"),
+            "{d}"
         );
     }
 }

@@ -16,6 +16,9 @@ use super::atomic::{atomic_write, sync_dir};
 use super::error::{Result, RunError};
 use super::run_dir::{METRICS_FILE, RunDir};
 
+/// Evaluation reports, JSON Lines (one per `commnet eval`).
+pub const EVALS_FILE: &str = "evals.jsonl";
+
 impl RunDir {
     /// Appends `m` as one JSON line to `metrics.jsonl` and fsyncs it, so an
     /// epoch's metrics are durable once this returns.
@@ -26,10 +29,23 @@ impl RunDir {
     /// get glued onto it and turn a harmless torn tail into a corrupt
     /// middle line.
     pub fn append_metric<T: Serialize>(&self, m: &T) -> Result<()> {
-        let path = self.file(METRICS_FILE);
+        self.append_line(METRICS_FILE, m)
+    }
+
+    /// Appends one evaluation report to `evals.jsonl`, as
+    /// [`RunDir::append_metric`] appends to `metrics.jsonl`.
+    pub fn append_eval<T: Serialize>(&self, report: &T) -> Result<()> {
+        self.append_line(EVALS_FILE, report)
+    }
+
+    /// Appends `m` as one fsynced JSON line to the run's file `name`,
+    /// never through a symbolic link.
+    fn append_line<T: Serialize>(&self, name: &str, m: &T) -> Result<()> {
+        let path = self.file(name);
         let mut line = serde_json::to_vec(m)
             .map_err(|e| RunError::corrupt(&path, format!("refusing to write metric: {e}")))?;
         line.push(b'\n');
+        RunError::refuse_symlink(&path)?;
         let existed = repair_torn_tail(&path)?;
         let mut f = OpenOptions::new()
             .append(true)

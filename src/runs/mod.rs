@@ -25,7 +25,8 @@ pub mod atomic;
 mod checkpoints;
 pub mod error;
 pub mod list;
-mod metrics;
+pub mod lock;
+pub mod metrics;
 pub mod run_dir;
 pub mod status;
 mod versioned;
@@ -36,12 +37,16 @@ mod versioned;
 /// files ([`RunError::NewerFormat`]) rather than guess.
 pub const FORMAT_VERSION: u32 = 1;
 
-pub use archive::{NamedTensor, NamedTensorRef, read_archive, write_archive};
+pub use archive::{
+    Archive, NamedTensor, NamedTensorRef, RunIdentity, read_archive, read_archive_full,
+    write_archive,
+};
 pub use atomic::atomic_write;
 pub use error::{Result, RunError};
 pub use list::{RunListing, RunSummary, list_runs};
+pub use lock::{LOCK_FILE, RunLock};
 pub use run_dir::{
     CHECKPOINT_FILE, CHECKPOINT_PREV_FILE, CONFIG_FILE, METRICS_FILE, RunDir, STATUS_FILE,
-    unique_id,
+    check_output_path, unique_id,
 };
 pub use status::{RunState, RunStatus, unix_now};

@@ -57,6 +57,47 @@ pub(crate) fn is_valid_name(name: &str) -> bool {
             .any(|c| c == '/' || c == '\\' || c.is_control())
 }
 
+/// Checks that an output file the user asked for (`play --out`) may be
+/// written at `path`: never inside a run folder (where it could replace the
+/// run's own files), and never over an existing file unless `force`.
+///
+/// [`RunError::InsideRun`] or [`RunError::AlreadyExists`]; a parent folder
+/// that does not exist is left for the write itself to report.
+pub fn check_output_path(path: &Path, force: bool) -> Result<()> {
+    if let Ok(parent) = fs::canonicalize(parent_dir(path)) {
+        for dir in parent.ancestors() {
+            if is_run_folder(dir) {
+                return Err(RunError::InsideRun {
+                    path: path.to_path_buf(),
+                    run: dir.to_path_buf(),
+                });
+            }
+        }
+    }
+    if !force && fs::symlink_metadata(path).is_ok() {
+        return Err(RunError::AlreadyExists {
+            path: path.to_path_buf(),
+        });
+    }
+    Ok(())
+}
+
+/// Whether `dir` is a saved run: a `config.json` together with any other
+/// file only a run has (a lone `config.json` is common in other folders).
+fn is_run_folder(dir: &Path) -> bool {
+    let has = |f: &str| fs::symlink_metadata(dir.join(f)).is_ok();
+    has(CONFIG_FILE)
+        && [
+            STATUS_FILE,
+            METRICS_FILE,
+            CHECKPOINT_FILE,
+            CHECKPOINT_PREV_FILE,
+            super::lock::LOCK_FILE,
+        ]
+        .iter()
+        .any(|f| has(f))
+}
+
 /// A saved run's directory. Cheap to clone; holds no open files.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct RunDir {
@@ -238,7 +279,9 @@ impl RunDir {
     // ---- artifacts ----------------------------------------------------
 
     /// The artifact directory `<run>/<name>/` (e.g. `analysis`,
-    /// `episodes`), created if needed.
+    /// `episodes`), created if needed. [`RunError::Symlink`] if it is a
+    /// symbolic link: artifacts are written into the run folder, never
+    /// through a link to somewhere else.
     pub fn subdir(&self, name: &str) -> Result<PathBuf> {
         let dir = self.path.join(name);
         if !is_valid_name(name) {
@@ -247,6 +290,7 @@ impl RunDir {
                 format!("invalid artifact directory name {name:?}"),
             ));
         }
+        RunError::refuse_symlink(&dir)?;
         if !dir.is_dir() {
             fs::create_dir_all(&dir).map_err(|e| RunError::io(&dir, e))?;
             sync_dir(&self.path)?;
@@ -273,7 +317,8 @@ impl RunDir {
     ///
     /// As a guard against deleting an arbitrary folder through a mistyped
     /// path, this refuses with [`RunError::Corrupt`] unless the directory
-    /// contains `config.json`, `metrics.jsonl` or a checkpoint.
+    /// contains `config.json`, `metrics.jsonl` or a checkpoint, and with
+    /// [`RunError::Locked`] while another process trains the run.
     pub fn delete(self) -> Result<()> {
         if !self.looks_like_run() {
             return Err(RunError::corrupt(
@@ -284,6 +329,10 @@ impl RunDir {
                 ),
             ));
         }
+        // Deleting a run that is being trained would pull its files from
+        // under the writer: take the writer lock (refusing while it is
+        // held) and keep it until the folder is gone.
+        let _lock = super::lock::RunLock::acquire(&self)?;
         fs::remove_dir_all(&self.path).map_err(|e| RunError::io(&self.path, e))?;
         sync_dir(parent_dir(&self.path))
     }
