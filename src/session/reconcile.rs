@@ -11,7 +11,7 @@
 //! * a status that is not ahead of the checkpoint (a failed run's status may be: it records
 //!   where training stopped, while the checkpoint is the last good one).
 //!
-//! No checkpoint at all is only a fresh run when nothing was recorded yet. Anything else means
+//! No checkpoint at all is only a fresh run when at most the first epoch's line was recorded. Anything else means
 //! history was lost, repeated or edited, and continuing would bake the damage in: the resume is
 //! refused with what was found.
 
@@ -86,7 +86,8 @@ pub(crate) fn lines_to_keep(run: &str, f: &Found<'_>) -> Result<usize, SessionEr
         .map(|s| s.updates_done);
     let Some(c) = &f.checkpoint else {
         let status_says = f.status.map_or(0, |s| s.updates_done);
-        if n == 0 && status_says == 0 {
+        // Killed between the first metrics line and the first checkpoint: replay epoch 1.
+        if n <= 1 && status_says == 0 {
             return Ok(0);
         }
         return Err(refuse(
@@ -202,6 +203,8 @@ mod tests {
         assert_eq!(keep(None, &[], None), Ok(0));
         let st = status(RunState::Running, 0);
         assert_eq!(keep(None, &[], Some(&st)), Ok(0));
+        // Killed between the first metrics line and the first checkpoint.
+        assert_eq!(keep(None, &[1], Some(&st)), Ok(0));
         assert_eq!(keep(at(3, 0), &[1, 2, 3], None), Ok(3));
         // Killed between the metrics line and the checkpoint.
         assert_eq!(keep(at(3, 0), &[1, 2, 3, 4], None), Ok(3));

@@ -103,6 +103,9 @@ fn first_episodes(shards: &[Shard]) -> impl Iterator<Item = usize> + '_ {
     })
 }
 
+/// Most episodes an evaluation holds in memory at once (about 113 KB each for a lever game).
+pub const EVAL_BATCH: usize = 2048;
+
 /// Build one environment of the configured task.
 pub fn make_env(task: &TaskConfig) -> Box<dyn Env> {
     match task {
@@ -467,6 +470,10 @@ impl Trainer {
     }
 
     /// [`Trainer::evaluate`], optionally taking the most probable action instead of sampling.
+    ///
+    /// Episodes are played in batches of at most [`EVAL_BATCH`] and only their statistics are
+    /// kept, so memory does not grow with the number of episodes. Episode `i` is the same
+    /// episode whatever the batching (its seed is drawn from its index in the whole evaluation).
     pub fn evaluate_with(
         &self,
         episodes: usize,
@@ -474,37 +481,45 @@ impl Trainer {
         hardness: f64,
         greedy: bool,
     ) -> EvalReport {
-        let mut shards = Self::make_shards(&self.cfg, episodes, self.threads);
-        for s in &mut shards {
-            for e in &mut s.envs {
-                e.set_curriculum(hardness);
-            }
-        }
-        let mut plans: Vec<UpdatePlan> = first_episodes(&shards)
-            .map(|f| self.plan(f, true))
-            .collect();
-        for p in &mut plans {
-            p.update = eval_seed;
-            p.total_episodes = episodes;
-            p.greedy = greedy;
-        }
-        let model = &self.model;
-        let stats: Vec<ShardStats> = self.pool.install(|| {
-            shards
-                .par_iter_mut()
-                .zip(plans.par_iter())
-                .with_max_len(1)
-                .map(|(s, plan)| s.run(model, plan, &mut |_: StepView<'_, '_>| {}))
-                .collect()
-        });
         let mut total = ShardStats::default();
-        stats.iter().for_each(|s| total.merge(s));
+        let mut cv = None;
+        let mut start = 0;
+        while start < episodes {
+            let n = (episodes - start).min(EVAL_BATCH);
+            let mut shards = Self::make_shards(&self.cfg, n, self.threads);
+            for s in &mut shards {
+                for e in &mut s.envs {
+                    e.set_curriculum(hardness);
+                }
+            }
+            let mut plans: Vec<UpdatePlan> = first_episodes(&shards)
+                .map(|f| self.plan(start + f, true))
+                .collect();
+            for p in &mut plans {
+                p.update = eval_seed;
+                p.total_episodes = episodes;
+                p.greedy = greedy;
+            }
+            let model = &self.model;
+            let stats: Vec<ShardStats> = self.pool.install(|| {
+                shards
+                    .par_iter_mut()
+                    .zip(plans.par_iter())
+                    .with_max_len(1)
+                    .map(|(s, plan)| s.run(model, plan, &mut |_: StepView<'_, '_>| {}))
+                    .collect()
+            });
+            stats.iter().for_each(|s| total.merge(s));
+            if cv.is_none() {
+                cv = shards
+                    .first()
+                    .and_then(|s| s.envs.first())
+                    .and_then(|e| e.curriculum_value());
+            }
+            start += n;
+        }
         let n = total.episodes.max(1) as f64;
         let fails = total.episodes - total.successes;
-        let cv = shards
-            .first()
-            .and_then(|s| s.envs.first())
-            .and_then(|e| e.curriculum_value());
         EvalReport {
             episodes: total.episodes,
             success: total.successes as f64 / n,
