@@ -518,3 +518,45 @@ fn output_to_a_closed_pipe_ends_quietly() {
         assert!(!err.contains("panicked"), "{args:?}: {err}");
     }
 }
+
+#[test]
+fn the_workbench_run_list_shows_why_a_run_is_broken_or_damaged() {
+    use commnet::tui::app::App;
+    use ratatui::Terminal;
+    use ratatui::backend::TestBackend;
+    use ratatui::crossterm::event::{KeyCode, KeyEvent, KeyModifiers};
+    let screen = |app: &App| {
+        let mut t = Terminal::new(TestBackend::new(140, 36)).unwrap();
+        t.draw(|f| commnet::tui::ui::render(app, f)).unwrap();
+        let buf = t.backend().buffer();
+        let mut s = String::new();
+        for y in 0..buf.area.height {
+            for x in 0..buf.area.width {
+                s.push_str(buf[(x, y)].symbol());
+            }
+            s.push('\n');
+        }
+        s
+    };
+    let d = tempfile::tempdir().unwrap();
+    let id = train_lib(d.path(), 1, 1);
+    let ck = d.path().join(&id).join("checkpoint.bin");
+    fs::write(&ck, b"CNETCKPT garbage").unwrap();
+    let broken = d.path().join("a-broken");
+    fs::create_dir(&broken).unwrap();
+    fs::write(broken.join("config.json"), "{ not json").unwrap();
+    let mut app = App::new(d.path().to_path_buf(), 1, tiny_cfg(1, 1), None);
+    app.on_key(KeyEvent::new(KeyCode::Char('3'), KeyModifiers::NONE));
+    let s = screen(&app);
+    assert!(
+        s.contains("broken: ") && s.contains("config.json: corrupt: not valid JSON"),
+        "{s}"
+    );
+    app.on_key(KeyEvent::new(KeyCode::Down, KeyModifiers::NONE));
+    let s = screen(&app);
+    assert!(
+        s.contains("damaged") && s.contains("damaged: ") && s.contains("checkpoint.bin"),
+        "{s}"
+    );
+    app.quit();
+}

@@ -38,11 +38,11 @@ pub fn render(app: &App, f: &mut Frame, area: Rect) {
                             .unwrap_or("?")
                             .to_string()
                     };
-                    let status = s
-                        .status
-                        .as_ref()
-                        .map(|x| format!("{:?}", x.state).to_lowercase())
-                        .unwrap_or_else(|| "-".into());
+                    let status = if s.damage.is_some() {
+                        "damaged".to_string()
+                    } else {
+                        s.state_label().to_string()
+                    };
                     let date = s
                         .status
                         .as_ref()
@@ -66,10 +66,10 @@ pub fn render(app: &App, f: &mut Frame, area: Rect) {
                         date_string(date),
                     ])
                 }
-                Err(e) => Row::new(vec![
+                Err(_) => Row::new(vec![
                     mark.to_string(),
                     r.listing.id.clone(),
-                    format!("BROKEN: {e}"),
+                    "BROKEN".to_string(),
                 ])
                 .style(theme::BAD),
             };
@@ -109,11 +109,21 @@ pub fn render(app: &App, f: &mut Frame, area: Rect) {
             list,
         );
     } else {
+        // The selected run's problem in full, on the table's bottom border (a row's columns are
+        // too narrow for it).
+        let problem = app
+            .runs
+            .get(app.run_sel)
+            .and_then(|r| match &r.listing.summary {
+                Err(e) => Some(format!(" broken: {e} ")),
+                Ok(s) => s.damage.as_ref().map(|d| format!(" damaged: {d} ")),
+            });
         f.render_widget(
             Table::new(rows, widths).header(header).block(
                 Block::default()
                     .borders(Borders::ALL)
                     .title(title)
+                    .title_bottom(Line::styled(problem.unwrap_or_default(), theme::BAD))
                     .border_style(if app.confirm_delete {
                         theme::BAD
                     } else {
