@@ -15,6 +15,7 @@
 #
 # Prints the figures at the end; exits non-zero on the first broken promise.
 set -u
+export RUST_BACKTRACE=0
 KILLS=${1:-60}
 BIN=${COMMNET:-$(dirname "$0")/../target/debug/commnet}
 BIN=$(realpath "$BIN")
@@ -90,13 +91,13 @@ while [ $kills -lt "$KILLS" ]; do
       rm -rf "$WORK/kill"; mkdir -p "$WORK/kill"
       "$BIN" --dir "$WORK/kill" train "${ARGS[@]}" >/dev/null 2>&1 & pid=$!; continue
     fi
-    "$BIN" --dir "$WORK/kill" train --resume $ID --quiet >/dev/null 2>"$WORK/err" &
+    "$BIN" --dir "$WORK/kill" train --resume $ID --threads 1 --quiet >/dev/null 2>"$WORK/err" &
     pid=$!; resumes=$((resumes + 1))
     # A second writer on the same run must be refused while the first holds it.
     sleep 0.05
     if kill -0 $pid 2>/dev/null; then
       attempts=$((attempts + 1))
-      out=$("$BIN" --dir "$WORK/kill" train --resume $ID --quiet 2>&1)
+      out=$("$BIN" --dir "$WORK/kill" train --resume $ID --threads 1 --quiet 2>&1)
       if echo "$out" | grep -q "is being trained by process"; then refused=$((refused + 1));
       elif kill -0 $pid 2>/dev/null; then echo "$out"; fail "a second writer was not refused"; fi
     fi
@@ -108,11 +109,10 @@ done
 echo "   kills $kills, resumes $resumes, bit-exact finishes $exact of $trials, concurrent writers refused $refused of $attempts"
 
 echo "== every saved file damaged, every command that reads it"
-cp -a "$WORK/ref/$ID" "$WORK/pristine"
 "$BIN" --dir "$WORK/ref" eval $ID --episodes 8 >/dev/null || fail "eval of the reference"
 "$BIN" --dir "$WORK/ref" analyze $ID --episodes 20 --probe-episodes 0 >/dev/null || fail "analyze"
 cp -a "$WORK/ref/$ID" "$WORK/pristine"
-damaged=0; panics=0
+damaged=0; panics=0; seen=""
 for f in config.json status.json metrics.jsonl checkpoint.bin checkpoint.prev.bin evals.jsonl analysis/analysis.json; do
   for how in truncate flip empty garbage newer; do
     rm -rf "$WORK/ref/$ID"; cp -a "$WORK/pristine" "$WORK/ref/$ID"
@@ -137,8 +137,8 @@ elif how == "newer":
         except Exception: b = b'{"format_version": 99}'
 open(p, "wb").write(b)
 EOF
-    damaged=$((damaged + 1))
-    for cmd in "runs" "eval $ID --episodes 4" "play $ID" "analyze $ID --show" "train --resume $ID --quiet"; do
+    damaged=$((damaged + 1)); seen="$seen $f"
+    for cmd in "runs" "eval $ID --episodes 4" "play $ID" "analyze $ID --show" "train --resume $ID --threads 1 --quiet"; do
       "$BIN" --dir "$WORK/ref" $cmd >/dev/null 2>"$WORK/err"; rc=$?
       if [ $rc -eq 101 ] || [ $rc -eq 134 ] || grep -q panicked "$WORK/err"; then
         panics=$((panics + 1)); echo "   PANIC: $f $how: $cmd (exit $rc)"; cat "$WORK/err"
@@ -147,7 +147,7 @@ EOF
   done
 done
 [ $panics -eq 0 ] || fail "$panics commands panicked on damaged files"
-echo "   $damaged damaged files x 5 commands: no panic, no abort"
+echo "   $damaged damaged files x 5 commands: no panic, no abort (files:$(echo $seen | tr ' ' '\n' | sort -u | tr '\n' ' '))"
 
 echo "== full and read-only file system"
 mnt="$WORK/mnt"; mkdir -p "$mnt"
@@ -160,11 +160,11 @@ if mount -t tmpfs -o size=$(( ck * 6 / 1024 + 512 ))k tmpfs "$mnt" 2>/dev/null; 
   [ $rc -eq 1 ] || fail "full disk: expected an error (exit 1), got exit $rc: $out"
   echo "   full disk: $(echo "$out" | grep -m1 -i "no space" || echo "$out" | tail -1)"
   rm -f "$mnt/fill"
-  "$BIN" --dir "$mnt" train --resume $ID --quiet >/dev/null 2>"$WORK/err" || { cat "$WORK/err"; fail "resume after the disk was freed"; }
+  "$BIN" --dir "$mnt" train --resume $ID --threads 1 --quiet >/dev/null 2>"$WORK/err" || { cat "$WORK/err"; fail "resume after the disk was freed"; }
   same_run "$WORK/pristine" "$mnt/$ID" || fail "run changed by the full disk"
   echo "   full disk: nothing lost, resume bit-exact afterwards"
   mount -o remount,ro "$mnt" && {
-    out=$("$BIN" --dir "$mnt" train --resume $ID --quiet 2>&1); rc=$?
+    out=$("$BIN" --dir "$mnt" train --resume $ID --threads 1 --quiet 2>&1); rc=$?
     [ $rc -eq 1 ] || fail "read-only file system: exit $rc: $out"
     echo "   read-only: refused ($(echo "$out" | tail -1))"
   }

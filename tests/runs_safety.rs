@@ -365,6 +365,13 @@ fn symlinks_inside_a_run_folder_are_not_written_through() {
     let r = RunDir::resolve(d.path(), &id).unwrap();
     let err = r.subdir("analysis").unwrap_err();
     assert!(err.to_string().contains("is a symbolic link"), "{err}");
+    let (code, out) = commnet(
+        d.path(),
+        &["analyze", &id, "--episodes", "4", "--probe-episodes", "0"],
+    );
+    assert_eq!(code, Some(1), "{out}");
+    assert!(out.contains("is a symbolic link"), "{out}");
+    assert_eq!(fs::read_dir(&elsewhere).unwrap().count(), 0);
 }
 
 #[test]

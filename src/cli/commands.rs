@@ -349,8 +349,9 @@ pub fn analyze(dir: &Path, a: &AnalyzeArgs) -> Result<()> {
         };
         let t0 = Instant::now();
         let file = analyze(&s.trainer, s.run.id(), &opts)?;
-        let out_dir = path.parent().context("analysis path has a folder")?;
-        let saved = file.save(out_dir)?;
+        // The run's own artifact folder, never written through a symbolic link.
+        let out_dir = s.run.subdir("analysis")?;
+        let saved = file.save(&out_dir)?;
         outln!(
             "analysed in {:.1} s; saved {} (and CSV tables beside it)",
             t0.elapsed().as_secs_f64(),
