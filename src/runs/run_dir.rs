@@ -21,16 +21,15 @@
 //! * the previous checkpoint is kept until the new one is complete, so a
 //!   crash at any moment leaves at least one loadable checkpoint.
 
-use std::fs::{self, OpenOptions};
-use std::io::{self, Read, Seek, SeekFrom, Write};
+use std::fs;
+use std::io;
 use std::path::{Path, PathBuf};
 
 use serde::Serialize;
 use serde::de::DeserializeOwned;
 use serde_json::Value;
 
-use super::archive::{NamedTensor, NamedTensorRef, encode_archive, read_archive};
-use super::atomic::{atomic_write, commit_temp, parent_dir, sync_dir, write_temp};
+use super::atomic::{parent_dir, sync_dir};
 use super::error::{Result, RunError};
 use super::status::RunStatus;
 use super::versioned::{read_versioned, read_versioned_value, write_versioned};
@@ -56,6 +55,47 @@ pub(crate) fn is_valid_name(name: &str) -> bool {
         && !name
             .chars()
             .any(|c| c == '/' || c == '\\' || c.is_control())
+}
+
+/// Checks that an output file the user asked for (`play --out`) may be
+/// written at `path`: never inside a run folder (where it could replace the
+/// run's own files), and never over an existing file unless `force`.
+///
+/// [`RunError::InsideRun`] or [`RunError::AlreadyExists`]; a parent folder
+/// that does not exist is left for the write itself to report.
+pub fn check_output_path(path: &Path, force: bool) -> Result<()> {
+    if let Ok(parent) = fs::canonicalize(parent_dir(path)) {
+        for dir in parent.ancestors() {
+            if is_run_folder(dir) {
+                return Err(RunError::InsideRun {
+                    path: path.to_path_buf(),
+                    run: dir.to_path_buf(),
+                });
+            }
+        }
+    }
+    if !force && fs::symlink_metadata(path).is_ok() {
+        return Err(RunError::AlreadyExists {
+            path: path.to_path_buf(),
+        });
+    }
+    Ok(())
+}
+
+/// Whether `dir` is a saved run: a `config.json` together with any other
+/// file only a run has (a lone `config.json` is common in other folders).
+fn is_run_folder(dir: &Path) -> bool {
+    let has = |f: &str| fs::symlink_metadata(dir.join(f)).is_ok();
+    has(CONFIG_FILE)
+        && [
+            STATUS_FILE,
+            METRICS_FILE,
+            CHECKPOINT_FILE,
+            CHECKPOINT_PREV_FILE,
+            super::lock::LOCK_FILE,
+        ]
+        .iter()
+        .any(|f| has(f))
 }
 
 /// A saved run's directory. Cheap to clone; holds no open files.
@@ -190,7 +230,7 @@ impl RunDir {
         &self.id
     }
 
-    fn file(&self, name: &str) -> PathBuf {
+    pub(crate) fn file(&self, name: &str) -> PathBuf {
         self.path.join(name)
     }
 
@@ -236,170 +276,12 @@ impl RunDir {
         }
     }
 
-    // ---- metrics ------------------------------------------------------
-
-    /// Appends `m` as one JSON line to `metrics.jsonl` and fsyncs it, so an
-    /// epoch's metrics are durable once this returns.
-    ///
-    /// If the file ends in a line cut short by an earlier crash, that
-    /// fragment is first dropped (it was never a complete record) — or, if
-    /// it happens to be valid JSON, terminated — so the new line does not
-    /// get glued onto it and turn a harmless torn tail into a corrupt
-    /// middle line.
-    pub fn append_metric<T: Serialize>(&self, m: &T) -> Result<()> {
-        let path = self.file(METRICS_FILE);
-        let mut line = serde_json::to_vec(m)
-            .map_err(|e| RunError::corrupt(&path, format!("refusing to write metric: {e}")))?;
-        line.push(b'\n');
-        let existed = repair_torn_tail(&path)?;
-        let mut f = OpenOptions::new()
-            .append(true)
-            .create(true)
-            .open(&path)
-            .map_err(|e| RunError::io(&path, e))?;
-        f.write_all(&line)
-            .and_then(|()| f.sync_data())
-            .map_err(|e| RunError::io(&path, e))?;
-        if !existed {
-            sync_dir(&self.path)?;
-        }
-        Ok(())
-    }
-
-    /// Reads every metric line of `metrics.jsonl`, in order.
-    ///
-    /// A missing file is an empty list. A last line without a trailing
-    /// newline is the remains of a write cut short by a crash: it is kept if
-    /// it parses, and silently ignored if not. Any other line that does not
-    /// parse as `T` is [`RunError::Corrupt`] with detail
-    /// `line N: <serde message>` (lines numbered from 1).
-    pub fn read_metrics<T: DeserializeOwned>(&self) -> Result<Vec<T>> {
-        let path = self.file(METRICS_FILE);
-        let bytes = match fs::read(&path) {
-            Ok(b) => b,
-            Err(e) if e.kind() == io::ErrorKind::NotFound => return Ok(Vec::new()),
-            Err(e) => return Err(RunError::io(&path, e)),
-        };
-        let mut out = Vec::new();
-        for (i, line) in bytes.split_inclusive(|&b| b == b'\n').enumerate() {
-            match line.strip_suffix(b"\n") {
-                Some(complete) => {
-                    let v = serde_json::from_slice(complete)
-                        .map_err(|e| RunError::corrupt(&path, format!("line {}: {e}", i + 1)))?;
-                    out.push(v);
-                }
-                None => {
-                    // Torn final line: keep it only if it is whole.
-                    if let Ok(v) = serde_json::from_slice(line) {
-                        out.push(v);
-                    }
-                }
-            }
-        }
-        Ok(out)
-    }
-
-    /// Atomically rewrites `metrics.jsonl` keeping only its first `keep`
-    /// lines (resume uses this to drop epochs recorded after the checkpoint
-    /// it restarts from). Lines count as [`RunDir::read_metrics`] counts
-    /// them: a torn, unparseable last line does not count and is dropped.
-    ///
-    /// Asking to keep more lines than there are is [`RunError::Corrupt`]
-    /// (the metrics are behind the checkpoint, which the caller should know
-    /// about) and leaves the file untouched. A missing file with `keep == 0`
-    /// is fine.
-    pub fn truncate_metrics(&self, keep: usize) -> Result<()> {
-        let path = self.file(METRICS_FILE);
-        let bytes = match fs::read(&path) {
-            Ok(b) => b,
-            Err(e) if e.kind() == io::ErrorKind::NotFound && keep == 0 => return Ok(()),
-            Err(e) => return Err(RunError::io_or_not_found(&path, e)),
-        };
-        let mut out = Vec::with_capacity(bytes.len());
-        let mut kept = 0;
-        for line in bytes.split_inclusive(|&b| b == b'\n') {
-            if kept == keep {
-                break;
-            }
-            if line.ends_with(b"\n") {
-                out.extend_from_slice(line);
-            } else if serde_json::from_slice::<Value>(line).is_ok() {
-                out.extend_from_slice(line);
-                out.push(b'\n');
-            } else {
-                break;
-            }
-            kept += 1;
-        }
-        if kept < keep {
-            return Err(RunError::corrupt(
-                &path,
-                format!("cannot keep {keep} lines: only {kept} complete lines"),
-            ));
-        }
-        atomic_write(&path, &out)
-    }
-
-    // ---- checkpoints --------------------------------------------------
-
-    /// Saves a checkpoint as `checkpoint.bin` (a tensor archive, see
-    /// [`super::archive`]), keeping the one it replaces as
-    /// `checkpoint.prev.bin`.
-    ///
-    /// Order of operations, so that a crash at any moment leaves at least
-    /// one valid checkpoint: the new archive is written and fsynced to a
-    /// temp file first; only then is `checkpoint.bin` renamed to
-    /// `checkpoint.prev.bin` and the temp file renamed to `checkpoint.bin`.
-    pub fn save_checkpoint(&self, meta: &Value, tensors: &[NamedTensorRef<'_>]) -> Result<()> {
-        let cur = self.file(CHECKPOINT_FILE);
-        let prev = self.file(CHECKPOINT_PREV_FILE);
-        let bytes = encode_archive(meta, tensors).map_err(|d| RunError::corrupt(&cur, d))?;
-        let tmp = write_temp(&cur, &bytes)?;
-        match fs::rename(&cur, &prev) {
-            Ok(()) => {}
-            Err(e) if e.kind() == io::ErrorKind::NotFound => {}
-            Err(e) => {
-                let _ = fs::remove_file(&tmp);
-                return Err(RunError::io(&prev, e));
-            }
-        }
-        commit_temp(&tmp, &cur)
-    }
-
-    /// Loads `checkpoint.bin`, or `checkpoint.prev.bin` if the former is
-    /// missing (a crash between the two renames of
-    /// [`RunDir::save_checkpoint`]). A damaged `checkpoint.bin` is an error
-    /// naming it, not a silent fallback to older weights; use
-    /// [`RunDir::load_previous_checkpoint`] to fall back deliberately.
-    /// [`RunError::NotFound`] (naming `checkpoint.bin`) if there is neither.
-    pub fn load_checkpoint(&self) -> Result<(Value, Vec<NamedTensor>)> {
-        match read_archive(&self.file(CHECKPOINT_FILE)) {
-            Err(RunError::NotFound { path }) => {
-                let prev = self.file(CHECKPOINT_PREV_FILE);
-                if prev.exists() {
-                    read_archive(&prev)
-                } else {
-                    Err(RunError::NotFound { path })
-                }
-            }
-            other => other,
-        }
-    }
-
-    /// Loads `checkpoint.prev.bin`, the checkpoint before the latest.
-    pub fn load_previous_checkpoint(&self) -> Result<(Value, Vec<NamedTensor>)> {
-        read_archive(&self.file(CHECKPOINT_PREV_FILE))
-    }
-
-    /// Whether there is a checkpoint to load (current or previous).
-    pub fn has_checkpoint(&self) -> bool {
-        self.file(CHECKPOINT_FILE).is_file() || self.file(CHECKPOINT_PREV_FILE).is_file()
-    }
-
     // ---- artifacts ----------------------------------------------------
 
     /// The artifact directory `<run>/<name>/` (e.g. `analysis`,
-    /// `episodes`), created if needed.
+    /// `episodes`), created if needed. [`RunError::Symlink`] if it is a
+    /// symbolic link: artifacts are written into the run folder, never
+    /// through a link to somewhere else.
     pub fn subdir(&self, name: &str) -> Result<PathBuf> {
         let dir = self.path.join(name);
         if !is_valid_name(name) {
@@ -408,6 +290,7 @@ impl RunDir {
                 format!("invalid artifact directory name {name:?}"),
             ));
         }
+        RunError::refuse_symlink(&dir)?;
         if !dir.is_dir() {
             fs::create_dir_all(&dir).map_err(|e| RunError::io(&dir, e))?;
             sync_dir(&self.path)?;
@@ -434,7 +317,8 @@ impl RunDir {
     ///
     /// As a guard against deleting an arbitrary folder through a mistyped
     /// path, this refuses with [`RunError::Corrupt`] unless the directory
-    /// contains `config.json`, `metrics.jsonl` or a checkpoint.
+    /// contains `config.json`, `metrics.jsonl` or a checkpoint, and with
+    /// [`RunError::Locked`] while another process trains the run.
     pub fn delete(self) -> Result<()> {
         if !self.looks_like_run() {
             return Err(RunError::corrupt(
@@ -445,62 +329,13 @@ impl RunDir {
                 ),
             ));
         }
+        // Deleting a run that is being trained would pull its files from
+        // under the writer: take the writer lock (refusing while it is
+        // held) and keep it until the folder is gone.
+        let _lock = super::lock::RunLock::acquire(&self)?;
         fs::remove_dir_all(&self.path).map_err(|e| RunError::io(&self.path, e))?;
         sync_dir(parent_dir(&self.path))
     }
-}
-
-/// Prepares `metrics.jsonl` for an append: if its last line has no
-/// trailing newline (a write cut short), drops that fragment, or terminates
-/// it if it is valid JSON. Returns whether the file exists.
-fn repair_torn_tail(path: &Path) -> Result<bool> {
-    let io_err = |e| RunError::io(path, e);
-    let mut f = match OpenOptions::new().read(true).write(true).open(path) {
-        Ok(f) => f,
-        Err(e) if e.kind() == io::ErrorKind::NotFound => return Ok(false),
-        Err(e) => return Err(io_err(e)),
-    };
-    let len = f.metadata().map_err(io_err)?.len();
-    if len == 0 {
-        return Ok(true);
-    }
-    let mut last = [0u8; 1];
-    f.seek(SeekFrom::Start(len - 1))
-        .and_then(|_| f.read_exact(&mut last))
-        .map_err(io_err)?;
-    if last[0] == b'\n' {
-        return Ok(true);
-    }
-    // Find where the torn line starts by scanning backwards.
-    let mut start = 0u64;
-    let mut end = len;
-    let mut buf = vec![0u8; 4096];
-    'scan: while end > 0 {
-        let chunk_start = end.saturating_sub(buf.len() as u64);
-        let n = (end - chunk_start) as usize;
-        let chunk = buf.get_mut(..n).unwrap_or(&mut []);
-        f.seek(SeekFrom::Start(chunk_start))
-            .and_then(|_| f.read_exact(chunk))
-            .map_err(io_err)?;
-        if let Some(i) = chunk.iter().rposition(|&b| b == b'\n') {
-            start = chunk_start + i as u64 + 1;
-            break 'scan;
-        }
-        end = chunk_start;
-    }
-    let mut tail = Vec::new();
-    f.seek(SeekFrom::Start(start))
-        .and_then(|_| f.read_to_end(&mut tail))
-        .map_err(io_err)?;
-    if serde_json::from_slice::<Value>(&tail).is_ok() {
-        f.seek(SeekFrom::End(0))
-            .and_then(|_| f.write_all(b"\n"))
-            .map_err(io_err)?;
-    } else {
-        f.set_len(start).map_err(io_err)?;
-    }
-    f.sync_data().map_err(io_err)?;
-    Ok(true)
 }
 
 #[cfg(test)]
@@ -764,231 +599,6 @@ mod tests {
         .unwrap();
         let err = run.read_status().unwrap_err();
         msg_names(&err, "status.json");
-    }
-
-    #[test]
-    fn metrics_append_and_read() {
-        let (_base, run) = new_run();
-        assert!(run.read_metrics::<Metric>().unwrap().is_empty());
-        for e in 1..=4 {
-            run.append_metric(&metric(e)).unwrap();
-        }
-        let got: Vec<Metric> = run.read_metrics().unwrap();
-        assert_eq!(got, (1..=4).map(metric).collect::<Vec<_>>());
-        let text = fs::read_to_string(run.path().join(METRICS_FILE)).unwrap();
-        assert_eq!(text.lines().count(), 4);
-        assert!(text.ends_with('\n'));
-    }
-
-    #[test]
-    fn metrics_torn_last_line_is_ignored() {
-        let (_base, run) = new_run();
-        run.append_metric(&metric(1)).unwrap();
-        run.append_metric(&metric(2)).unwrap();
-        let p = run.path().join(METRICS_FILE);
-        let mut f = OpenOptions::new().append(true).open(&p).unwrap();
-        f.write_all(br#"{"epoch": 3, "rew"#).unwrap();
-        drop(f);
-        assert_eq!(
-            run.read_metrics::<Metric>().unwrap(),
-            vec![metric(1), metric(2)]
-        );
-        // Appending after the crash drops the fragment instead of gluing
-        // the new line onto it.
-        run.append_metric(&metric(3)).unwrap();
-        assert_eq!(
-            run.read_metrics::<Metric>().unwrap(),
-            vec![metric(1), metric(2), metric(3)]
-        );
-        assert_eq!(fs::read_to_string(&p).unwrap().lines().count(), 3);
-    }
-
-    #[test]
-    fn metrics_whole_last_line_without_newline_is_kept() {
-        let (_base, run) = new_run();
-        let p = run.path().join(METRICS_FILE);
-        fs::write(
-            &p,
-            "{\"epoch\":1,\"reward\":0.5}\n{\"epoch\":2,\"reward\":1.0}",
-        )
-        .unwrap();
-        let got: Vec<Metric> = run.read_metrics().unwrap();
-        assert_eq!(got.len(), 2);
-        run.append_metric(&metric(3)).unwrap();
-        let got: Vec<Metric> = run.read_metrics().unwrap();
-        assert_eq!(got.iter().map(|m| m.epoch).collect::<Vec<_>>(), [1, 2, 3]);
-    }
-
-    #[test]
-    fn metrics_torn_line_longer_than_scan_chunk_is_repaired() {
-        let (_base, run) = new_run();
-        run.append_metric(&metric(1)).unwrap();
-        let p = run.path().join(METRICS_FILE);
-        let mut f = OpenOptions::new().append(true).open(&p).unwrap();
-        f.write_all(format!("{{\"epoch\": 2, \"pad\": \"{}", "x".repeat(10_000)).as_bytes())
-            .unwrap();
-        drop(f);
-        run.append_metric(&metric(2)).unwrap();
-        assert_eq!(
-            run.read_metrics::<Metric>().unwrap(),
-            vec![metric(1), metric(2)]
-        );
-    }
-
-    #[test]
-    fn metrics_corrupt_middle_line_reports_line_number() {
-        let (_base, run) = new_run();
-        let p = run.path().join(METRICS_FILE);
-        fs::write(
-            &p,
-            "{\"epoch\":1,\"reward\":0.5}\n{\"epoch\":2,\"reward\":\"high\"}\n{\"epoch\":3,\"reward\":1.0}\n",
-        )
-        .unwrap();
-        let err = run.read_metrics::<Metric>().unwrap_err();
-        assert!(matches!(err, RunError::Corrupt { .. }), "{err:?}");
-        let msg = msg_names(&err, "metrics.jsonl");
-        assert!(msg.contains("corrupt: line 2: invalid type"), "{msg}");
-        // A complete (newline-terminated) bad last line is corruption too.
-        fs::write(&p, "{\"epoch\":1,\"reward\":0.5}\ngarbage\n").unwrap();
-        let msg = run.read_metrics::<Metric>().unwrap_err().to_string();
-        assert!(msg.contains("line 2:"), "{msg}");
-    }
-
-    #[test]
-    fn truncate_metrics_keeps_first_lines() {
-        let (_base, run) = new_run();
-        for e in 1..=5 {
-            run.append_metric(&metric(e)).unwrap();
-        }
-        run.truncate_metrics(3).unwrap();
-        assert_eq!(
-            run.read_metrics::<Metric>().unwrap(),
-            vec![metric(1), metric(2), metric(3)]
-        );
-        // Appending continues after the kept lines.
-        run.append_metric(&metric(4)).unwrap();
-        assert_eq!(run.read_metrics::<Metric>().unwrap().len(), 4);
-        // Keeping more than exists is refused and changes nothing.
-        let before = fs::read(run.path().join(METRICS_FILE)).unwrap();
-        let err = run.truncate_metrics(9).unwrap_err();
-        assert!(matches!(err, RunError::Corrupt { .. }), "{err:?}");
-        msg_names(&err, "metrics.jsonl");
-        assert_eq!(fs::read(run.path().join(METRICS_FILE)).unwrap(), before);
-        run.truncate_metrics(0).unwrap();
-        assert!(run.read_metrics::<Metric>().unwrap().is_empty());
-        let names: Vec<_> = fs::read_dir(run.path()).unwrap().collect();
-        assert_eq!(names.len(), 1, "temp files left behind");
-    }
-
-    #[test]
-    fn truncate_metrics_drops_torn_tail() {
-        let (_base, run) = new_run();
-        let p = run.path().join(METRICS_FILE);
-        fs::write(&p, "{\"epoch\":1,\"reward\":0.5}\n{\"epo").unwrap();
-        assert!(run.truncate_metrics(2).is_err());
-        run.truncate_metrics(1).unwrap();
-        assert_eq!(
-            fs::read_to_string(&p).unwrap(),
-            "{\"epoch\":1,\"reward\":0.5}\n"
-        );
-        let (_b2, empty) = new_run();
-        empty.truncate_metrics(0).unwrap();
-        assert!(matches!(
-            empty.truncate_metrics(1),
-            Err(RunError::NotFound { .. })
-        ));
-    }
-
-    fn tensors(v: f32) -> Vec<NamedTensor> {
-        vec![
-            NamedTensor {
-                name: "w".into(),
-                rows: 2,
-                cols: 2,
-                data: vec![v, v + 1.0, v + 2.0, v + 3.0],
-            },
-            NamedTensor {
-                name: "b".into(),
-                rows: 0,
-                cols: 2,
-                data: vec![],
-            },
-        ]
-    }
-
-    fn save(run: &RunDir, epoch: u64) {
-        let t = tensors(epoch as f32);
-        let refs: Vec<_> = t.iter().map(NamedTensor::as_ref).collect();
-        run.save_checkpoint(&json!({ "epoch": epoch }), &refs)
-            .unwrap();
-    }
-
-    #[test]
-    fn checkpoint_save_keeps_previous_and_falls_back_to_it() {
-        let (_base, run) = new_run();
-        assert!(!run.has_checkpoint());
-        let err = run.load_checkpoint().unwrap_err();
-        assert!(matches!(err, RunError::NotFound { .. }));
-        msg_names(&err, "checkpoint.bin");
-
-        save(&run, 1);
-        assert!(run.has_checkpoint());
-        assert!(!run.path().join(CHECKPOINT_PREV_FILE).exists());
-        save(&run, 2);
-        let (meta, t) = run.load_checkpoint().unwrap();
-        assert_eq!(meta["epoch"], 2);
-        assert_eq!(t, tensors(2.0));
-        let (meta, _) = run.load_previous_checkpoint().unwrap();
-        assert_eq!(meta["epoch"], 1);
-        save(&run, 3);
-        assert_eq!(run.load_previous_checkpoint().unwrap().0["epoch"], 2);
-
-        // Crash between the two renames: only the previous one is left.
-        fs::remove_file(run.path().join(CHECKPOINT_FILE)).unwrap();
-        assert!(run.has_checkpoint());
-        let (meta, t) = run.load_checkpoint().unwrap();
-        assert_eq!(meta["epoch"], 2);
-        assert_eq!(t, tensors(2.0));
-
-        // Saving again from that state works and leaves no temp files.
-        save(&run, 4);
-        assert_eq!(run.load_checkpoint().unwrap().0["epoch"], 4);
-        let mut names: Vec<String> = fs::read_dir(run.path())
-            .unwrap()
-            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
-            .collect();
-        names.sort();
-        assert_eq!(names, [CHECKPOINT_FILE, CHECKPOINT_PREV_FILE]);
-    }
-
-    #[test]
-    fn checkpoint_corrupt_current_is_reported_not_silently_skipped() {
-        let (_base, run) = new_run();
-        save(&run, 1);
-        save(&run, 2);
-        let p = run.path().join(CHECKPOINT_FILE);
-        let bytes = fs::read(&p).unwrap();
-        fs::write(&p, &bytes[..bytes.len() / 2]).unwrap();
-        let err = run.load_checkpoint().unwrap_err();
-        assert!(matches!(err, RunError::Corrupt { .. }), "{err:?}");
-        msg_names(&err, "checkpoint.bin");
-        assert_eq!(run.load_previous_checkpoint().unwrap().0["epoch"], 1);
-    }
-
-    #[test]
-    fn checkpoint_shape_mismatch_is_refused_and_keeps_old() {
-        let (_base, run) = new_run();
-        save(&run, 1);
-        let data = [1.0f32];
-        let bad = NamedTensorRef {
-            name: "w",
-            rows: 3,
-            cols: 3,
-            data: &data,
-        };
-        assert!(run.save_checkpoint(&json!({}), &[bad]).is_err());
-        assert_eq!(run.load_checkpoint().unwrap().0["epoch"], 1);
-        assert!(!run.path().join(CHECKPOINT_PREV_FILE).exists());
     }
 
     #[test]
