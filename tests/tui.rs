@@ -328,3 +328,245 @@ fn analysis_view_links_clusters_across_panels() {
     );
     app.quit();
 }
+
+fn running(app: &App) -> commnet::tui::worker::Snapshot {
+    let mut s = app.snapshot.clone().expect("a snapshot");
+    s.state = commnet::tui::worker::WorkerState::Running;
+    s.message = None;
+    s
+}
+
+#[test]
+fn the_live_episode_plays_to_its_end_before_the_newest_replaces_it() {
+    use std::sync::Arc;
+    let dir = tempfile::tempdir().unwrap();
+    let mut app = App::new(dir.path().to_path_buf(), 1, traffic_cfg(), None);
+    wait_for(&mut app, "the first snapshot", |a| a.snapshot.is_some());
+    let first = app.live.clone().expect("a live episode");
+    let n = first.episodes[0].frames.len();
+    assert!(n > 10, "a traffic episode has many steps");
+    // At x1 a frame lasts 4 ticks.
+    for _ in 0..5 * 4 {
+        app.on_tick();
+    }
+    assert_eq!(app.anim_frame, 5);
+    // A snapshot with a newer episode arrives mid-way: the one on screen keeps playing.
+    let tr = commnet::train::Trainer::new(traffic_cfg(), 1).unwrap();
+    let newer = Arc::new(commnet::analysis::record::record_episodes(
+        &tr,
+        1,
+        777,
+        1.0,
+        &[],
+    ));
+    let mut s = running(&app);
+    s.episode = Some(newer.clone());
+    app.accept(s);
+    assert_eq!(app.anim_frame, 5, "a snapshot does not restart the episode");
+    assert!(Arc::ptr_eq(app.live.as_ref().unwrap(), &first));
+    assert!(screen(&app, 120, 36).contains(&format!("step 5/{}", n - 1)));
+    // It plays to its last step, holds it, then the newest episode starts.
+    let mut seen_last = false;
+    for _ in 0..(n + commnet::tui::app::END_HOLD as usize + 2) * 4 {
+        app.on_tick();
+        if Arc::ptr_eq(app.live.as_ref().unwrap(), &first) && app.anim_frame == n - 1 {
+            seen_last = true;
+        }
+        if Arc::ptr_eq(app.live.as_ref().unwrap(), &newer) {
+            break;
+        }
+    }
+    assert!(seen_last, "the first episode reached its last step");
+    assert!(Arc::ptr_eq(app.live.as_ref().unwrap(), &newer));
+    assert_eq!(
+        app.anim_frame, 0,
+        "the next episode starts from its first step"
+    );
+    app.quit();
+}
+
+#[test]
+fn the_clock_ticks_between_snapshots_and_the_eta_is_smoothed() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut app = App::new(dir.path().to_path_buf(), 1, traffic_cfg(), None);
+    wait_for(&mut app, "the first snapshot", |a| a.snapshot.is_some());
+    let mut s = running(&app);
+    s.epochs = 50;
+    s.updates_per_epoch = 2;
+    s.elapsed_s = 0.0;
+    app.accept(s.clone());
+    app.now = app.snapshot_at + Duration::from_secs(7);
+    let sc = screen(&app, 120, 36);
+    assert!(sc.contains("elapsed 0:00:07"), "{sc}");
+    assert!(sc.contains("remaining estimating"), "{sc}");
+    // One update (1 % of the run) every 2 s, arriving with a +-0.5 s jitter.
+    for i in 1..=40usize {
+        s.epoch = i / 2;
+        s.update_in_epoch = i % 2;
+        s.elapsed_s = 2.0 * i as f64 + if i % 2 == 1 { 0.5 } else { -0.5 };
+        app.accept(s.clone());
+        let (rem, guess) = app
+            .remaining_s()
+            .expect("an estimate from the first update");
+        let truth = (100 - i) as f64 * 2.0;
+        assert!(
+            i < 8 || (rem - truth).abs() < 0.12 * truth,
+            "update {i}: remaining {rem:.0} s, expected about {truth:.0} s"
+        );
+        assert_eq!(guess, s.elapsed_s < 20.0, "update {i}");
+        let sc = screen(&app, 120, 36);
+        assert_eq!(sc.contains("(estimating)"), guess, "{sc}");
+    }
+    app.quit();
+}
+
+#[test]
+fn the_episode_view_follows_the_run_being_trained() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut app = App::new(dir.path().to_path_buf(), 1, traffic_cfg(), None);
+    assert!(screen_of_tab(&mut app, '2').contains("(untrained)"));
+    key(&mut app, KeyCode::Char('1'));
+    wait_for(&mut app, "ready", |a| a.snapshot.is_some());
+    key(&mut app, KeyCode::Char('t'));
+    wait_for(&mut app, "two epochs", |a| {
+        a.snapshot.as_ref().is_some_and(|s| s.epoch >= 2)
+    });
+    let sc = screen_of_tab(&mut app, '2');
+    assert!(!sc.contains("(untrained)"), "{sc}");
+    let epoch = app.player_epoch;
+    assert!(epoch >= 2);
+    assert!(sc.contains(&format!("@ epoch {epoch}")), "{sc}");
+    app.quit();
+}
+
+fn screen_of_tab(app: &mut App, tab: char) -> String {
+    key(app, KeyCode::Char(tab));
+    screen(app, 120, 36)
+}
+
+#[test]
+fn agents_are_numbered_as_the_grid_draws_them() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut app = App::new(dir.path().to_path_buf(), 1, traffic_cfg(), None);
+    key(&mut app, KeyCode::Char('2'));
+    let p = app.player.as_ref().unwrap();
+    let (t, i) = p
+        .record
+        .frames
+        .iter()
+        .enumerate()
+        .find_map(|(t, f)| {
+            f.agents
+                .iter()
+                .position(|a| a.alive && a.slot >= 2)
+                .map(|i| (t, i))
+        })
+        .expect("an alive car in slot 2 or above");
+    for _ in 0..t {
+        key(&mut app, KeyCode::Right);
+    }
+    let p = app.player.as_mut().unwrap();
+    p.selected = i;
+    let slot = p.record.frames[t].agents[i].slot;
+    let sc = screen(&app, 120, 36);
+    let row = format!("│{:<5}", slot + 1);
+    assert!(
+        sc.contains(&row),
+        "the agent table numbers it {}: {sc}",
+        slot + 1
+    );
+    insta::assert_snapshot!("episode_view_numbering", sc);
+    let n = slot + 1;
+    assert!(
+        sc.contains(&format!("@{n}")) || sc.contains(&format!("={n}")),
+        "the grid draws car {n}: {sc}"
+    );
+    assert!(sc.contains(&format!("for agent {n} here")), "{sc}");
+    app.quit();
+}
+
+#[test]
+fn any_action_can_be_forced_with_the_picker() {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = presets::load("levers-commnet-reinforce").unwrap();
+    let mut app = App::new(dir.path().to_path_buf(), 1, cfg, None);
+    key(&mut app, KeyCode::Char('2'));
+    assert_eq!(app.tab, Tab::Episode);
+    let n = app.player.as_ref().unwrap().n_actions();
+    assert!(n > 3, "levers has more than three levers");
+    for _ in 0..3 {
+        key(&mut app, KeyCode::Char(']'));
+    }
+    assert!(screen(&app, 120, 36).contains(" L3 "));
+    key(&mut app, KeyCode::Enter);
+    let p = app.player.as_ref().unwrap();
+    let slot = p.record.frames[0].agents[p.selected].slot;
+    assert_eq!(p.overrides, vec![(0, 0, slot, 3)]);
+    assert_eq!(p.record.frames[0].agents[p.selected].action[0], 3);
+    assert!(app.message.as_deref().unwrap().contains("L3 forced"));
+    // Wrapping backwards from the first action reaches the last one.
+    for _ in 0..4 {
+        key(&mut app, KeyCode::Char('['));
+    }
+    assert_eq!(app.player.as_ref().unwrap().pick, n - 1);
+    // Number keys still switch views.
+    key(&mut app, KeyCode::Char('1'));
+    assert_eq!(app.tab, Tab::Train);
+    key(&mut app, KeyCode::Char('?'));
+    assert!(screen(&app, 120, 36).contains("[ / ], Enter"));
+    app.quit();
+}
+
+#[test]
+fn the_runs_list_scrolls_with_the_selection() {
+    let dir = tempfile::tempdir().unwrap();
+    for i in 0..40 {
+        let d = dir.path().join(format!("run-{i:02}"));
+        std::fs::create_dir(&d).unwrap();
+        std::fs::write(d.join("config.json"), "{ not json").unwrap();
+    }
+    let mut app = App::new(dir.path().to_path_buf(), 1, traffic_cfg(), None);
+    key(&mut app, KeyCode::Char('3'));
+    assert_eq!(app.runs.len(), 40);
+    assert!(!screen(&app, 120, 36).contains("run-39"));
+    key(&mut app, KeyCode::Up);
+    assert_eq!(app.runs[app.run_sel].listing.id, "run-39");
+    let sc = screen(&app, 120, 36);
+    assert!(sc.contains("run-39"), "the selected run is on screen: {sc}");
+    for _ in 0..20 {
+        key(&mut app, KeyCode::Down);
+    }
+    assert_eq!(app.runs[app.run_sel].listing.id, "run-19");
+    let sc = screen(&app, 80, 24);
+    assert!(sc.contains("run-19"), "{sc}");
+    app.quit();
+}
+
+#[test]
+fn a_finished_run_opens_as_finished_and_explains_a_missing_analysis() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut cfg = traffic_cfg();
+    cfg.train.epochs = 1;
+    let mut s = Session::create(dir.path(), cfg, 1).unwrap();
+    s.train(&AtomicBool::new(false), |_, _| {}, |_, _, _| {})
+        .unwrap();
+    let id = s.run.id().to_string();
+    drop(s);
+    let mut app = App::new(dir.path().to_path_buf(), 1, traffic_cfg(), Some(id.clone()));
+    wait_for(&mut app, "the first snapshot", |a| a.snapshot.is_some());
+    key(&mut app, KeyCode::Char('1'));
+    let sc = screen(&app, 120, 36);
+    assert!(sc.contains("FINISHED"), "{sc}");
+    assert!(!sc.contains("PAUSED"), "{sc}");
+    // No analysis saved: a short line saying how to make one, not a path error.
+    key(&mut app, KeyCode::Char('3'));
+    key(&mut app, KeyCode::Char('a'));
+    assert_eq!(
+        app.message.as_deref(),
+        Some(format!("no analysis yet: run `commnet analyze {id}`").as_str())
+    );
+    let sc = screen(&app, 80, 24);
+    assert!(sc.contains(&format!("commnet analyze {id}")), "{sc}");
+    assert!(!sc.contains("analysis.json"), "{sc}");
+    app.quit();
+}

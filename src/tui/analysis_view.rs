@@ -117,6 +117,8 @@ pub struct AnalysisView {
     pub main_points: Option<ScatterPoints>,
     pub probe_points: Option<ScatterPoints>,
     pub lever_points: Option<LeverPoints>,
+    /// The run has no saved analysis at all (as opposed to an unreadable one).
+    pub missing: bool,
 }
 
 impl AnalysisView {
@@ -137,6 +139,7 @@ impl AnalysisView {
             main_points: None,
             probe_points: None,
             lever_points: None,
+            missing: false,
         };
         if let Ok(f) = &v.file {
             if let Some(t) = &f.traffic {

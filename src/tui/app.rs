@@ -4,11 +4,14 @@
 use super::analysis_view::AnalysisView;
 use super::player::Player;
 use super::worker::{Control, Snapshot, Source, Worker, WorkerState};
+use crate::analysis::record::Recording;
 use crate::runs::{RunDir, RunListing, list_runs};
 use crate::session::Session;
 use crate::train::{EpochMetrics, ExperimentConfig, Trainer};
 use ratatui::crossterm::event::{KeyCode, KeyEvent, KeyModifiers};
 use std::path::PathBuf;
+use std::sync::Arc;
+use std::time::{Duration, Instant};
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Tab {
@@ -39,6 +42,9 @@ pub struct RunRow {
     pub has_analysis: bool,
 }
 
+/// Animation steps the last frame of a live episode stays on screen.
+pub const END_HOLD: u32 = 3;
+
 pub struct App {
     pub dir: PathBuf,
     pub threads: usize,
@@ -63,6 +69,96 @@ pub struct App {
     pub train_sel: usize,
     /// The saved analysis on show in the Analysis view.
     pub analysis: Option<AnalysisView>,
+    /// The live episode being played in the Train view. It plays to its last frame before the
+    /// newest one (the snapshot's, from the newest policy) replaces it.
+    pub live: Option<Arc<Recording>>,
+    /// Ticks the last frame of the live episode has been held.
+    pub end_hold: u32,
+    /// When the current snapshot arrived, and the time of the frame being drawn: the clock
+    /// ticks between snapshots (rendering stays a pure function of the state).
+    pub snapshot_at: Instant,
+    pub now: Instant,
+    /// The smoothed remaining-time estimate.
+    pub eta: Eta,
+    /// The run the Episode view's policy came from (`None`: the untrained model of the run
+    /// being trained) and its epoch, so the view follows the training run.
+    pub player_run: Option<String>,
+    pub player_epoch: usize,
+    /// Lines the help overlay is scrolled by, and the terminal's height (set by the event
+    /// loop) to bound it.
+    pub help_scroll: u16,
+    pub term_height: u16,
+}
+
+/// Remaining training time, from the progress rate smoothed over updates.
+///
+/// Over the first [`Eta::SETTLED_S`] training seconds of a session the rate is the progress
+/// made since it started over the time taken (and the estimate is flagged as a guess); after
+/// that, an exponential average with a [`Eta::TAU_S`] time constant, so one slow update does
+/// not swing it while a slower curriculum stage still shows within a minute or so.
+#[derive(Clone, Debug, Default)]
+pub struct Eta {
+    start: Option<(f64, f64)>,
+    last: (f64, f64),
+    rate: Option<f64>,
+    /// Training seconds the rate has been measured over.
+    pub measured_s: f64,
+}
+
+impl Eta {
+    /// Seconds of measurement below which the estimate is shown as a guess.
+    pub const SETTLED_S: f64 = 20.0;
+    /// Time constant of the smoothing, in training seconds.
+    pub const TAU_S: f64 = 30.0;
+
+    /// Feed a running snapshot: `elapsed` training seconds at `progress` (0..1).
+    pub fn update(&mut self, elapsed: f64, progress: f64) {
+        let Some((e0, p0)) = self.start else {
+            self.start = Some((elapsed, progress));
+            self.last = (elapsed, progress);
+            return;
+        };
+        let (dt, dp) = (elapsed - self.last.0, progress - self.last.1);
+        if dt <= 1e-6 || dp < 0.0 {
+            return;
+        }
+        self.last = (elapsed, progress);
+        self.measured_s = elapsed - e0;
+        match self.rate {
+            Some(r) if self.measured_s >= Self::SETTLED_S => {
+                let alpha = 1.0 - (-dt / Self::TAU_S).exp();
+                self.rate = Some(r + alpha * (dp / dt - r));
+            }
+            _ => {
+                let r = (progress - p0) / self.measured_s;
+                self.rate = (r > 0.0).then_some(r);
+            }
+        }
+    }
+
+    /// (seconds remaining at `progress`, whether it is still a guess).
+    pub fn remaining(&self, progress: f64) -> Option<(f64, bool)> {
+        let r = self.rate.filter(|r| *r > 0.0)?;
+        Some((
+            (1.0 - progress).max(0.0) / r,
+            self.measured_s < Self::SETTLED_S,
+        ))
+    }
+}
+
+/// What the Analysis view says of a run without a saved analysis.
+pub fn no_analysis(id: &str) -> String {
+    format!("{id} has no saved analysis yet. Make one with:  commnet analyze {id}")
+}
+
+/// Fraction of the run trained at a snapshot.
+pub fn progress(s: &Snapshot) -> f64 {
+    if s.epochs == 0 {
+        return 0.0;
+    }
+    ((s.epoch as f64 + s.update_in_epoch as f64 / s.updates_per_epoch.max(1) as f64)
+        / s.epochs as f64)
+        .clamp(0.0, 1.0)
 }
 
 impl App {
@@ -89,6 +185,15 @@ impl App {
             fps: 0.0,
             train_sel: 0,
             analysis: None,
+            live: None,
+            end_hold: 0,
+            snapshot_at: Instant::now(),
+            now: Instant::now(),
+            eta: Eta::default(),
+            player_run: None,
+            player_epoch: 0,
+            help_scroll: 0,
+            term_height: crate::tui::ui::MIN_HEIGHT,
         };
         app.refresh_runs();
         match open {
@@ -114,37 +219,70 @@ impl App {
 
     /// Take the newest snapshot (latest wins: older ones are dropped unseen).
     pub fn poll_worker(&mut self) {
-        if let Some(w) = &self.worker {
-            let mut latest = None;
-            while let Ok(s) = w.rx.try_recv() {
-                latest = Some(s);
-            }
-            if let Some(s) = latest {
-                let new_episode = match (&self.snapshot, &s.episode) {
-                    (Some(old), Some(e)) => old
-                        .episode
-                        .as_ref()
-                        .is_none_or(|o| !std::sync::Arc::ptr_eq(o, e)),
-                    _ => true,
-                };
-                if new_episode {
-                    self.anim_frame = 0;
-                }
-                if let Some(m) = &s.message {
-                    self.message = Some(m.clone());
-                }
-                self.snapshot = Some(s);
-            }
+        let latest = self
+            .worker
+            .as_ref()
+            .and_then(|w| std::iter::from_fn(|| w.rx.try_recv().ok()).last());
+        if let Some(s) = latest {
+            self.accept(s);
         }
     }
 
-    /// One animation tick (every ~100 ms).
+    /// A snapshot from the trainer. The live episode on screen is kept until it has played
+    /// to its end (see [`App::on_tick`]); only the first one starts at once.
+    pub fn accept(&mut self, s: Snapshot) {
+        if self.live.is_none() {
+            self.live = s.episode.clone();
+            self.anim_frame = 0;
+            self.end_hold = 0;
+        }
+        if let Some(m) = &s.message {
+            self.message = Some(m.clone());
+        }
+        if s.state == WorkerState::Running {
+            self.eta.update(s.elapsed_s, progress(&s));
+        }
+        self.snapshot_at = Instant::now();
+        self.now = self.snapshot_at;
+        self.snapshot = Some(s);
+        let untouched = self
+            .player
+            .as_ref()
+            .is_none_or(|p| p.frame == 0 && !p.playing && p.overrides.is_empty());
+        if self.tab == Tab::Episode && untouched {
+            self.follow_training();
+        }
+    }
+
+    /// Training seconds at the frame being drawn: the snapshot's, plus the time since it
+    /// arrived while training runs.
+    pub fn elapsed_s(&self) -> f64 {
+        self.snapshot.as_ref().map_or(0.0, |s| {
+            let since = if s.state == WorkerState::Running {
+                self.now.saturating_duration_since(self.snapshot_at)
+            } else {
+                Duration::ZERO
+            };
+            s.elapsed_s + since.as_secs_f64()
+        })
+    }
+
+    /// Remaining seconds and whether that is still a guess, at the frame being drawn.
+    pub fn remaining_s(&self) -> Option<(f64, bool)> {
+        let s = self.snapshot.as_ref()?;
+        let (rem, guess) = self.eta.remaining(progress(s))?;
+        let since = self.elapsed_s() - s.elapsed_s;
+        Some(((rem - since).max(0.0), guess))
+    }
+
+    /// One animation tick (every ~100 ms). The live episode advances every `4 / speed` ticks
+    /// (several frames a tick above x4); its last frame is held for [`END_HOLD`] ticks, then
+    /// the newest episode the trainer sent starts from its first frame.
     pub fn on_tick(&mut self) {
         self.tick += 1;
         let frames = self
-            .snapshot
+            .live
             .as_ref()
-            .and_then(|s| s.episode.as_ref())
             .and_then(|r| r.episodes.first())
             .map_or(0, |e| e.frames.len());
         if frames > 0
@@ -152,7 +290,19 @@ impl App {
                 .tick
                 .is_multiple_of((4 / self.anim_speed.min(4)).max(1) as u64)
         {
-            self.anim_frame = (self.anim_frame + self.anim_speed.saturating_sub(3).max(1)) % frames;
+            if self.anim_frame + 1 >= frames {
+                self.end_hold += 1;
+                if self.end_hold >= END_HOLD {
+                    if let Some(e) = self.snapshot.as_ref().and_then(|s| s.episode.clone()) {
+                        self.live = Some(e);
+                    }
+                    self.anim_frame = 0;
+                    self.end_hold = 0;
+                }
+            } else {
+                self.anim_frame =
+                    (self.anim_frame + self.anim_speed.saturating_sub(3).max(1)).min(frames - 1);
+            }
         }
         if let Some(p) = &mut self.player
             && p.playing
@@ -193,11 +343,46 @@ impl App {
         match Session::open(&self.dir, run, 1) {
             Ok(s) => {
                 let src = format!("{} @ epoch {}", s.run.id(), s.trainer.epoch);
+                self.player_run = Some(s.run.id().to_string());
+                self.player_epoch = s.trainer.epoch;
                 self.player = Some(Player::new(s.trainer, src, 0));
                 self.tab = Tab::Episode;
                 self.message = Some(format!("opened {run}"));
             }
             Err(e) => self.message = Some(format!("cannot open {run}: {e}")),
+        }
+    }
+
+    /// Switch views: the Runs view re-reads the runs folder, the Episode view catches up with
+    /// the run being trained, the Analysis view opens the first saved analysis if none is.
+    pub fn set_tab(&mut self, t: Tab) {
+        match t {
+            Tab::Runs => self.refresh_runs(),
+            Tab::Episode => self.follow_training(),
+            Tab::Analysis => return self.show_analysis(),
+            Tab::Train => {}
+        }
+        self.tab = t;
+    }
+
+    /// The Episode view follows the run being trained: once an epoch newer than its policy has
+    /// been checkpointed, that checkpoint replaces the policy (same episode seed). A policy
+    /// opened from another saved run is left alone.
+    fn follow_training(&mut self) {
+        let Some(s) = &self.snapshot else { return };
+        let Some(id) = s.run_id.clone() else { return };
+        let behind = self.player.is_none() || s.epoch > self.player_epoch;
+        if !behind || self.player_run.as_ref().is_some_and(|r| *r != id) {
+            return;
+        }
+        // No checkpoint yet (the first epoch is still running): keep what is shown.
+        if let Ok(sess) = Session::open(&self.dir, &id, 1) {
+            let seed = self.player.as_ref().map_or(0, |p| p.seed);
+            let epoch = sess.trainer.epoch;
+            let src = format!("{id} @ epoch {epoch}");
+            self.player = Some(Player::new(sess.trainer, src, seed));
+            self.player_run = Some(id);
+            self.player_epoch = epoch;
         }
     }
 
@@ -219,7 +404,18 @@ impl App {
             return;
         }
         if self.help {
-            self.help = false;
+            let max = crate::tui::ui::help_max_scroll(self.term_height);
+            match k.code {
+                KeyCode::Down | KeyCode::Char('j') => {
+                    self.help_scroll = (self.help_scroll + 1).min(max)
+                }
+                KeyCode::Up | KeyCode::Char('k') => {
+                    self.help_scroll = self.help_scroll.saturating_sub(1)
+                }
+                KeyCode::PageDown => self.help_scroll = (self.help_scroll + 10).min(max),
+                KeyCode::PageUp => self.help_scroll = self.help_scroll.saturating_sub(10),
+                _ => self.help = false,
+            }
             return;
         }
         if self.confirm_delete {
@@ -233,20 +429,17 @@ impl App {
         }
         match k.code {
             KeyCode::Char('q') => self.quit(),
-            KeyCode::Char('?') => self.help = true,
-            KeyCode::Char('1') => self.tab = Tab::Train,
-            KeyCode::Char('2') => self.tab = Tab::Episode,
-            KeyCode::Char('3') => {
-                self.refresh_runs();
-                self.tab = Tab::Runs;
+            KeyCode::Char('?') => {
+                self.help = true;
+                self.help_scroll = 0;
             }
-            KeyCode::Char('4') => self.show_analysis(),
+            KeyCode::Char('1') => self.set_tab(Tab::Train),
+            KeyCode::Char('2') => self.set_tab(Tab::Episode),
+            KeyCode::Char('3') => self.set_tab(Tab::Runs),
+            KeyCode::Char('4') => self.set_tab(Tab::Analysis),
             KeyCode::Tab => {
                 let i = Tab::ALL.iter().position(|&t| t == self.tab).unwrap_or(0);
-                self.tab = Tab::ALL[(i + 1) % Tab::ALL.len()];
-                if self.tab == Tab::Runs {
-                    self.refresh_runs();
-                }
+                self.set_tab(Tab::ALL[(i + 1) % Tab::ALL.len()]);
             }
             _ => match self.tab {
                 Tab::Train => self.train_key(k),
@@ -322,16 +515,36 @@ impl App {
                 p.reseed(s);
                 self.message = Some(format!("episode seed {s}"));
             }
-            KeyCode::Char('g') | KeyCode::Char('b') | KeyCode::Char('0'..='9') => {
+            KeyCode::Char('[') => {
+                p.cycle_pick(-1);
+                self.message = Some(format!("Enter forces {}", p.action_name(p.pick)));
+            }
+            KeyCode::Char(']') => {
+                p.cycle_pick(1);
+                self.message = Some(format!("Enter forces {}", p.action_name(p.pick)));
+            }
+            KeyCode::Enter | KeyCode::Char('g') | KeyCode::Char('b') => {
                 let action = match k.code {
-                    KeyCode::Char('g') => 0,
-                    KeyCode::Char('b') => 1,
-                    KeyCode::Char(c) => c.to_digit(10).unwrap_or(0),
-                    _ => 0,
+                    KeyCode::Char('g')
+                        if p.scene.action_names.first().is_some_and(|n| n == "gas") =>
+                    {
+                        0
+                    }
+                    KeyCode::Char('b')
+                        if p.scene.action_names.get(1).is_some_and(|n| n == "brake") =>
+                    {
+                        1
+                    }
+                    KeyCode::Enter => p.pick,
+                    _ => {
+                        self.message = Some("g / b are gas / brake on traffic: pick an action with [ / ], then Enter".into());
+                        return;
+                    }
                 };
+                let name = p.action_name(action);
                 self.message = Some(if p.take_wheel(action) {
                     format!(
-                        "took the wheel: action {action} forced at step {}; re-simulated with seed {}",
+                        "took the wheel: {name} forced at step {}; re-simulated with seed {}",
                         p.frame, p.seed
                     )
                 } else {
@@ -418,6 +631,14 @@ impl App {
 
     /// Load a run's saved analysis into the Analysis view (an unreadable one shows its error).
     pub fn open_analysis(&mut self, id: &str, path: &std::path::Path) {
+        if !crate::analysis::analysis_path(path).is_file() {
+            self.message = Some(format!("no analysis yet: run `commnet analyze {id}`"));
+            let mut v = AnalysisView::from_file(id, Err(no_analysis(id)));
+            v.missing = true;
+            self.analysis = Some(v);
+            self.tab = Tab::Analysis;
+            return;
+        }
         let v = AnalysisView::load(id, path);
         self.message = Some(match &v.file {
             Ok(_) => format!("analysis of {id}: ↑/↓ cluster, m map, p probe, z PC2/PC3"),

@@ -30,6 +30,8 @@ fn event_loop(terminal: &mut ratatui::DefaultTerminal, app: &mut App) -> std::io
     let mut fps_window = Instant::now();
     while app.running {
         app.poll_worker();
+        app.now = Instant::now();
+        app.term_height = terminal.size()?.height;
         terminal.draw(|f| ui::render(app, f))?;
         frames += 1;
         if fps_window.elapsed() >= Duration::from_secs(1) {

@@ -24,6 +24,14 @@ pub struct Player {
     pub playing: bool,
     /// Index into the current frame's agents.
     pub selected: usize,
+    /// The action `Enter` forces (cycled with `[` / `]`).
+    pub pick: u32,
+}
+
+/// How agents are numbered on screen: from 1, as the traffic grid draws cars and its
+/// vocabulary names them (`agent{slot+1}`).
+pub fn agent_number(slot: usize) -> usize {
+    slot + 1
 }
 
 impl Player {
@@ -41,6 +49,7 @@ impl Player {
             frame: 0,
             playing: false,
             selected: 0,
+            pick: 0,
         }
     }
 
@@ -97,6 +106,31 @@ impl Player {
         if n > 0 {
             self.selected = ((self.selected as isize + delta).rem_euclid(n)) as usize;
         }
+    }
+
+    /// Actions one agent chooses from (the first action head's).
+    pub fn n_actions(&self) -> u32 {
+        self.record
+            .frames
+            .iter()
+            .flat_map(|f| f.agents.iter())
+            .find_map(|a| a.probs.first().map(|p| p.len() as u32))
+            .unwrap_or(self.scene.action_names.len() as u32)
+    }
+
+    /// Cycle the action `Enter` forces by `delta` (wrapping).
+    pub fn cycle_pick(&mut self, delta: i32) {
+        let n = self.n_actions().max(1) as i32;
+        self.pick = (self.pick as i32 + delta).rem_euclid(n) as u32;
+    }
+
+    /// Name of action `a` (its number when the task names none).
+    pub fn action_name(&self, a: u32) -> String {
+        self.scene
+            .action_names
+            .get(a as usize)
+            .cloned()
+            .unwrap_or_else(|| a.to_string())
     }
 
     /// Another seed: a fresh episode, overrides cleared.

@@ -177,18 +177,22 @@ fn worker_main(
         .unwrap_or_default();
     let mut n_ep = 0u64;
     let shown = session.as_ref().map_or(&preview, |s| &s.trainer);
+    // A saved run that has trained all its epochs opens as finished, not paused.
+    let finished = session
+        .as_ref()
+        .is_some_and(|s| s.trainer.epoch >= s.trainer.cfg.train.epochs);
     let _ = stx.send(snapshot(
         shown,
         session.as_ref().map(|s| s.run.id()),
         &metrics,
-        if session.is_some() {
-            WorkerState::Paused
-        } else {
-            WorkerState::Ready
+        match (&session, finished) {
+            (None, _) => WorkerState::Ready,
+            (Some(_), true) => WorkerState::Finished,
+            (Some(_), false) => WorkerState::Paused,
         },
         live_episode(shown, 0),
         (0.0, 0.0),
-        None,
+        finished.then(|| format!("finished: all {} epochs trained", shown.cfg.train.epochs)),
     ));
     // Wait for Start / Resume.
     loop {
@@ -216,22 +220,29 @@ fn worker_main(
         let live: RefCell<Option<Arc<Recording>>> = RefCell::new(None);
         let rate = Cell::new((0.0, 0.0));
         let shared_metrics = RefCell::new(std::mem::take(&mut metrics));
+        // The trainer adds to its wall time only at epoch ends and stops: the clock the UI shows
+        // is that total plus the time trained since this loop started.
+        let (wall0, t0) = (session.trainer.wall_s, Instant::now());
+        let running = |tr: &Trainer, live: Option<Arc<Recording>>, rate| {
+            let mut s = snapshot(
+                tr,
+                Some(&run_id),
+                &shared_metrics.borrow(),
+                WorkerState::Running,
+                live,
+                rate,
+                None,
+            );
+            s.elapsed_s = wall0 + t0.elapsed().as_secs_f64();
+            s
+        };
         let res = {
             let stx2 = stx.clone();
-            let run_id = run_id.clone();
             session.train(
                 &stop,
                 |m, tr| {
                     shared_metrics.borrow_mut().push(m.clone());
-                    let _ = stx2.send(snapshot(
-                        tr,
-                        Some(&run_id),
-                        &shared_metrics.borrow(),
-                        WorkerState::Running,
-                        live.borrow().clone(),
-                        rate.get(),
-                        None,
-                    ));
+                    let _ = stx2.send(running(tr, live.borrow().clone(), rate.get()));
                 },
                 |tr, _, s| {
                     window.1 += s.episodes;
@@ -247,15 +258,7 @@ fn worker_main(
                         last_episode = Instant::now();
                     }
                     if last_send.elapsed() > Duration::from_millis(100) {
-                        let _ = stx2.send(snapshot(
-                            tr,
-                            Some(&run_id),
-                            &shared_metrics.borrow(),
-                            WorkerState::Running,
-                            live.borrow().clone(),
-                            rate.get(),
-                            None,
-                        ));
+                        let _ = stx2.send(running(tr, live.borrow().clone(), rate.get()));
                         last_send = Instant::now();
                     }
                 },

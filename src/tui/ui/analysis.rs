@@ -34,6 +34,29 @@ pub fn render(app: &App, f: &mut Frame, area: Rect) {
     };
     let file = match &v.file {
         Ok(file) => file,
+        Err(_) if v.missing => {
+            let lines = vec![
+                Line::styled(
+                    format!("{} has no saved analysis yet.", v.run),
+                    theme::TITLE,
+                ),
+                Line::raw(""),
+                Line::raw("Make one with:"),
+                Line::styled(format!("  commnet analyze {}", v.run), theme::WARN),
+                Line::raw(""),
+                Line::styled(
+                    "(options: --episodes N, --clusters K|auto), then press a on the run again.",
+                    theme::DIM,
+                ),
+            ];
+            f.render_widget(
+                Paragraph::new(lines)
+                    .wrap(Wrap { trim: false })
+                    .block(Block::default().borders(Borders::ALL).title(" analysis ")),
+                area,
+            );
+            return;
+        }
         Err(e) => {
             let lines = vec![
                 Line::styled(

@@ -2,10 +2,11 @@
 
 use super::grid;
 use crate::tui::app::App;
+use crate::tui::player::agent_number;
 use crate::tui::theme;
 use ratatui::Frame;
 use ratatui::layout::{Constraint, Layout, Rect};
-use ratatui::text::Line;
+use ratatui::text::{Line, Span};
 use ratatui::widgets::{Block, Borders, Cell, Paragraph, Row, Table};
 
 pub fn render(app: &App, f: &mut Frame, area: Rect) {
@@ -61,7 +62,7 @@ pub fn render(app: &App, f: &mut Frame, area: Rect) {
     let forced: Vec<String> = p
         .overrides
         .iter()
-        .map(|(t, _, s, a)| format!("t{t}:slot{s}={a}"))
+        .map(|&(t, _, s, a)| format!("t{t}:#{}={}", agent_number(s), p.action_name(a)))
         .collect();
     if !forced.is_empty() {
         lines.push(Line::styled(
@@ -90,7 +91,7 @@ pub fn render(app: &App, f: &mut Frame, area: Rect) {
     // Agent table.
     let names = &scene.action_names;
     let header = Row::new(vec![
-        "slot",
+        "#",
         "who",
         "pos",
         "P(action)",
@@ -130,7 +131,7 @@ pub fn render(app: &App, f: &mut Frame, area: Rect) {
                 .map(|(y, x)| format!("{y},{x}"))
                 .unwrap_or_else(|| "-".into());
             let row = Row::new(vec![
-                Cell::from(a.slot.to_string()),
+                Cell::from(agent_number(a.slot).to_string()),
                 Cell::from(if a.alive {
                     a.label.clone()
                 } else {
@@ -178,10 +179,20 @@ pub fn render(app: &App, f: &mut Frame, area: Rect) {
             "step reward {reward:.3}   episode reward {:.3}",
             rec.total_reward
         )),
-        Line::styled(
-            "take the wheel: select an agent, press g/b (or an action number) to force its action here",
-            theme::DIM,
-        ),
+        Line::from(vec![
+            Span::styled("take the wheel: ", theme::DIM),
+            Span::styled("[ ]", theme::KEY),
+            Span::styled(" pick ", theme::DIM),
+            Span::styled(format!(" {} ", p.action_name(p.pick)), theme::SELECTED),
+            Span::styled(" Enter", theme::KEY),
+            Span::styled(
+                format!(
+                    " forces it for agent {} here",
+                    sel.map_or(0, |a| agent_number(a.slot))
+                ),
+                theme::DIM,
+            ),
+        ]),
     ];
     f.render_widget(
         Paragraph::new(info_lines).block(Block::default().borders(Borders::ALL)),

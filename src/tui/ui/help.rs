@@ -7,13 +7,47 @@ use ratatui::layout::Rect;
 use ratatui::text::Line;
 use ratatui::widgets::{Block, Borders, Clear, Paragraph};
 
-pub fn render(f: &mut Frame, area: Rect) {
-    let lines = vec![
+/// The help, scrolled down by `scroll` lines (clamped so the last line stays reachable and
+/// the box never scrolls past it).
+pub fn render(f: &mut Frame, area: Rect, scroll: u16) {
+    let lines = lines();
+    let r = centered(area, 96, lines.len() as u16 + 2);
+    let max_scroll = max_scroll(area.height);
+    let visible = r.height.saturating_sub(2);
+    let scroll = scroll.min(max_scroll);
+    let title = if max_scroll > 0 {
+        format!(
+            " help: ↑/↓ scroll (lines {}-{} of {}), other keys close ",
+            scroll + 1,
+            scroll + visible,
+            lines.len()
+        )
+    } else {
+        " help ".to_string()
+    };
+    f.render_widget(Clear, r);
+    f.render_widget(
+        Paragraph::new(lines)
+            .scroll((scroll, 0))
+            .block(Block::default().borders(Borders::ALL).title(title)),
+        r,
+    );
+}
+
+/// How far the help scrolls in a terminal `height` rows high: its last line at the bottom.
+pub fn max_scroll(height: u16) -> u16 {
+    let n = lines().len() as u16;
+    n.saturating_sub(height.min(n + 2).saturating_sub(2))
+}
+
+fn lines() -> Vec<Line<'static>> {
+    vec![
         Line::styled("CommNet Workbench: keys", theme::TITLE),
         Line::raw(""),
         Line::raw("  1 2 3 4 / Tab Train, Episode, Runs and Analysis views"),
+        Line::raw("  j / k         the same as ↓ / ↑ in every list and in this help"),
         Line::raw(
-            "  ?             this help (any key closes it)     q / Ctrl-C  quit (training saves first)",
+            "  ?             this help (↑/↓ scroll, other keys close it)   q / Ctrl-C  quit (saves first)",
         ),
         Line::raw(""),
         Line::styled("  Train", theme::TAB_ACTIVE),
@@ -29,9 +63,10 @@ pub fn render(f: &mut Frame, area: Rect) {
         ),
         Line::raw("  space         play / pause                      ↑ / ↓  select an agent"),
         Line::raw(
-            "  g / b, 0-9    take the wheel: force the selected agent's action (gas / brake, or",
+            "  [ / ], Enter  take the wheel: pick an action, Enter forces it for the selected",
         ),
-        Line::raw("                action number) at this step and re-simulate with the same seed"),
+        Line::raw("                agent at this step and re-simulates with the same seed"),
+        Line::raw("  g / b         (traffic) force gas / brake directly"),
         Line::raw(
             "  x             clear forced actions              n / N  next / previous episode seed",
         ),
@@ -51,11 +86,5 @@ pub fn render(f: &mut Frame, area: Rect) {
             "  m             map: emitting cells / mean |c~| per cell / braking rate per cell",
         ),
         Line::raw("  p             two-car probe (on the main axes)  z  vertical axis PC2 / PC3"),
-    ];
-    let r = centered(area, 96, lines.len() as u16 + 2);
-    f.render_widget(Clear, r);
-    f.render_widget(
-        Paragraph::new(lines).block(Block::default().borders(Borders::ALL).title(" help ")),
-        r,
-    );
+    ]
 }

@@ -71,7 +71,7 @@ pub fn render(app: &App, f: &mut Frame) {
     );
     f.render_widget(key_bar(app), keys);
     if app.help {
-        help::render(f, area);
+        help::render(f, area, app.help_scroll);
     }
 }
 
@@ -91,7 +91,7 @@ fn key_bar(app: &App) -> Paragraph<'static> {
             ("Home/End", "ends"),
             ("space", "play"),
             ("↑/↓", "agent"),
-            ("g/b 0-9", "take wheel"),
+            ("[/] Enter", "force"),
             ("n", "seed"),
             ("?", "help"),
         ],
@@ -121,6 +121,11 @@ fn key_bar(app: &App) -> Paragraph<'static> {
         spans.push(Span::styled(format!(" {l}  "), theme::KEY_LABEL));
     }
     Paragraph::new(Line::from(spans))
+}
+
+/// How far the help overlay scrolls in a terminal `height` rows high.
+pub fn help_max_scroll(height: u16) -> u16 {
+    help::max_scroll(height)
 }
 
 /// A centred rectangle of at most `w x h` inside `r`.

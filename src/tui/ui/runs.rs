@@ -7,7 +7,9 @@ use ratatui::layout::{Constraint, Layout, Rect};
 use ratatui::style::Style;
 use ratatui::symbols::Marker;
 use ratatui::text::Line;
-use ratatui::widgets::{Axis, Block, Borders, Chart, Dataset, GraphType, Paragraph, Row, Table};
+use ratatui::widgets::{
+    Axis, Block, Borders, Chart, Dataset, GraphType, Paragraph, Row, Table, TableState,
+};
 
 pub fn render(app: &App, f: &mut Frame, area: Rect) {
     let [list, lower] = if app.compare {
@@ -109,7 +111,9 @@ pub fn render(app: &App, f: &mut Frame, area: Rect) {
             list,
         );
     } else {
-        f.render_widget(
+        // The table scrolls to keep the selected run on screen.
+        let mut state = TableState::default().with_selected(Some(app.run_sel));
+        f.render_stateful_widget(
             Table::new(rows, widths).header(header).block(
                 Block::default()
                     .borders(Borders::ALL)
@@ -121,6 +125,7 @@ pub fn render(app: &App, f: &mut Frame, area: Rect) {
                     }),
             ),
             list,
+            &mut state,
         );
     }
     if app.compare {

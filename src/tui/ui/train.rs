@@ -2,6 +2,7 @@
 
 use super::grid;
 use crate::tui::app::App;
+use crate::tui::player::agent_number;
 use crate::tui::theme;
 use crate::tui::worker::WorkerState;
 use ratatui::Frame;
@@ -51,16 +52,12 @@ pub fn render(app: &App, f: &mut Frame, area: Rect) {
         WorkerState::Stopped => Span::styled(" STOPPED ", theme::WARN),
         WorkerState::Failed(_) => Span::styled(" FAILED ", theme::BAD),
     };
-    let progress = if s.epochs > 0 {
-        (s.epoch as f64 + s.update_in_epoch as f64 / s.updates_per_epoch.max(1) as f64)
-            / s.epochs as f64
-    } else {
-        0.0
-    };
-    let remaining = if progress > 0.0 {
-        s.elapsed_s * (1.0 - progress) / progress
-    } else {
-        f64::NAN
+    let progress = crate::tui::app::progress(s);
+    let remaining = match app.remaining_s() {
+        Some((r, true)) => format!("~{} (estimating)", hms(r)),
+        Some((r, false)) => hms(r),
+        None if s.state == WorkerState::Running => "estimating".into(),
+        None => "-".into(),
     };
     let line1 = Line::from(vec![
         state,
@@ -71,21 +68,18 @@ pub fn render(app: &App, f: &mut Frame, area: Rect) {
             s.run_id.as_deref().unwrap_or("(created on start)")
         )),
     ]);
+    // Most wanted first, so an 80-column terminal still shows the clock and the ETA.
     let line2 = Line::raw(format!(
-        " epoch {}/{}  update {}/{} (total {})  {:.0} episodes/s  {:.0} agent-steps/s  elapsed {}  remaining {}",
+        " epoch {}/{}  update {}/{}  elapsed {}  remaining {}  {:.0} episodes/s  {:.0} agent-steps/s  {} updates in all",
         (s.epoch + 1).min(s.epochs.max(1)),
         s.epochs,
         s.update_in_epoch,
         s.updates_per_epoch,
-        s.updates,
+        hms(app.elapsed_s()),
+        remaining,
         s.episodes_per_s,
         s.agent_steps_per_s,
-        hms(s.elapsed_s),
-        if remaining.is_finite() {
-            hms(remaining)
-        } else {
-            "-".into()
-        }
+        s.updates,
     ));
     f.render_widget(Paragraph::new(vec![line1, line2]), head);
     f.render_widget(
@@ -96,8 +90,8 @@ pub fn render(app: &App, f: &mut Frame, area: Rect) {
         gauge,
     );
     // Live episode on the left, curves on the right.
-    let live = s
-        .episode
+    let live = app
+        .live
         .as_deref()
         .and_then(|r| Some((&r.scene, r.episodes.first()?)));
     let gw = live.and_then(|(_, e)| e.frames.first()).map_or(30, |fr| {
@@ -119,7 +113,7 @@ pub fn render(app: &App, f: &mut Frame, area: Rect) {
                 if let Some(pos) = a.pos {
                     outline = grid::window(scene, pos, scene.map.map_or(0, |m| m.vision));
                 }
-                who = format!("selected: slot {} {}", a.slot, a.label);
+                who = format!("selected: agent {} {}", agent_number(a.slot), a.label);
             }
             let mut lines = grid::lines(&fr.text_grid(), flash, &outline, &[]);
             lines.push(Line::raw(""));
