@@ -570,3 +570,95 @@ fn a_finished_run_opens_as_finished_and_explains_a_missing_analysis() {
     assert!(!sc.contains("analysis.json"), "{sc}");
     app.quit();
 }
+
+fn metric(
+    epoch: usize,
+    failure: f64,
+    curriculum: f64,
+    baseline_loss: f64,
+) -> commnet::train::EpochMetrics {
+    serde_json::from_value(serde_json::json!({
+        "epoch": epoch, "updates": epoch as u64 * 2, "success": 1.0 - failure, "failure": failure,
+        "reward": -1.0 - failure, "baseline_loss": baseline_loss, "alive": 3.0,
+        "score": 1.0 - failure, "paper_score": 1.0 - failure, "xent": 0.0, "hardness": 1.0,
+        "curriculum_value": curriculum, "episodes_per_s": 10.0, "agent_steps_per_s": 100.0,
+        "epoch_s": 1.0, "wall_s": epoch as f64
+    }))
+    .unwrap()
+}
+
+#[test]
+fn charts_keep_their_legend_and_a_loss_axis_never_goes_below_zero() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut app = App::new(dir.path().to_path_buf(), 1, traffic_cfg(), None);
+    wait_for(&mut app, "the first snapshot", |a| a.snapshot.is_some());
+    let mut s = running(&app);
+    s.metrics = (1..=6)
+        .map(|e| metric(e, 0.1 - 0.01 * e as f64, 0.05 * e as f64, 0.001 / e as f64))
+        .collect();
+    app.accept(s);
+    let sc = screen(&app, 120, 36);
+    assert!(
+        sc.matches("curriculum").count() >= 2,
+        "the title and the legend name the curriculum line: {sc}"
+    );
+    assert!(sc.contains("failure"), "{sc}");
+    assert!(!sc.contains("-0.0"), "no negative loss on the axis: {sc}");
+    app.quit();
+}
+
+#[test]
+fn at_80x24_the_clock_fits_and_the_help_scrolls_to_its_end() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut app = App::new(dir.path().to_path_buf(), 1, traffic_cfg(), None);
+    wait_for(&mut app, "the first snapshot", |a| a.snapshot.is_some());
+    app.accept(running(&app));
+    let sc = screen(&app, 80, 24);
+    assert!(sc.contains("elapsed 0:00:00  remaining estimating"), "{sc}");
+    app.term_height = 24;
+    key(&mut app, KeyCode::Char('?'));
+    let last = "two-car probe";
+    assert!(!screen(&app, 80, 24).contains(last));
+    for _ in 0..40 {
+        key(&mut app, KeyCode::Char('j'));
+    }
+    assert!(app.help, "scrolling keeps the help open");
+    let sc = screen(&app, 80, 24);
+    assert!(sc.contains(last), "{sc}");
+    key(&mut app, KeyCode::Up);
+    assert!(
+        !screen(&app, 80, 24).contains(last),
+        "one line up hides it again"
+    );
+    key(&mut app, KeyCode::Esc);
+    assert!(!app.help);
+    app.quit();
+}
+
+#[test]
+fn the_agent_table_scrolls_with_the_selection() {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = presets::load("traffic-hard-commnet-rnn").unwrap();
+    let mut app = App::new(dir.path().to_path_buf(), 1, cfg, None);
+    key(&mut app, KeyCode::Char('2'));
+    let p = app.player.as_ref().unwrap();
+    let (t, n) = p
+        .record
+        .frames
+        .iter()
+        .map(|f| f.agents.len())
+        .enumerate()
+        .max_by_key(|&(_, n)| n)
+        .unwrap();
+    assert!(n > 14, "more agents than rows at 80x24 ({n})");
+    for _ in 0..t {
+        key(&mut app, KeyCode::Right);
+    }
+    key(&mut app, KeyCode::Up);
+    let p = app.player.as_ref().unwrap();
+    assert_eq!(p.selected, n - 1);
+    let slot = p.record.frames[t].agents[n - 1].slot;
+    let sc = screen(&app, 80, 24);
+    assert!(sc.contains(&format!("│{:<5}", slot + 1)), "{sc}");
+    app.quit();
+}

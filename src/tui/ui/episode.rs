@@ -7,7 +7,7 @@ use crate::tui::theme;
 use ratatui::Frame;
 use ratatui::layout::{Constraint, Layout, Rect};
 use ratatui::text::{Line, Span};
-use ratatui::widgets::{Block, Borders, Cell, Paragraph, Row, Table};
+use ratatui::widgets::{Block, Borders, Cell, Paragraph, Row, Table, TableState};
 
 pub fn render(app: &App, f: &mut Frame, area: Rect) {
     let Some(p) = &app.player else {
@@ -165,13 +165,16 @@ pub fn render(app: &App, f: &mut Frame, area: Rect) {
     ];
     let [table_area, info] =
         Layout::vertical([Constraint::Min(5), Constraint::Length(4)]).areas(right);
-    f.render_widget(
+    // The table scrolls to keep the selected agent on screen (hard traffic has 20).
+    let mut state = TableState::default().with_selected(Some(p.selected));
+    f.render_stateful_widget(
         Table::new(rows, widths).header(header).block(
             Block::default()
                 .borders(Borders::ALL)
                 .title(format!(" agents at step {} ", fr.t)),
         ),
         table_area,
+        &mut state,
     );
     let reward: f32 = fr.rewards.iter().sum();
     let info_lines = vec![

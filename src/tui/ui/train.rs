@@ -10,7 +10,9 @@ use ratatui::layout::{Constraint, Layout, Rect};
 use ratatui::style::{Color, Style};
 use ratatui::symbols::Marker;
 use ratatui::text::{Line, Span};
-use ratatui::widgets::{Axis, Block, Borders, Chart, Dataset, Gauge, GraphType, Paragraph};
+use ratatui::widgets::{
+    Axis, Block, Borders, Chart, Dataset, Gauge, GraphType, LegendPosition, Paragraph,
+};
 
 pub fn render(app: &App, f: &mut Frame, area: Rect) {
     let Some(s) = &app.snapshot else {
@@ -160,7 +162,8 @@ fn hms(s: f64) -> String {
     format!("{}:{:02}:{:02}", s / 3600, (s / 60) % 60, s % 60)
 }
 
-/// (min, max) of a series with a little headroom.
+/// (min, max) of the points with a little headroom; never below zero when no point is (a
+/// loss, a rate), so the axis does not show impossible negative values.
 fn bounds(v: &[(f64, f64)]) -> [f64; 2] {
     let lo = v.iter().map(|p| p.1).fold(f64::INFINITY, f64::min);
     let hi = v.iter().map(|p| p.1).fold(f64::NEG_INFINITY, f64::max);
@@ -168,7 +171,8 @@ fn bounds(v: &[(f64, f64)]) -> [f64; 2] {
         return [0.0, 1.0];
     }
     let pad = ((hi - lo) * 0.1).max(1e-3);
-    [lo - pad, hi + pad]
+    let floor = if lo >= 0.0 { 0.0 } else { f64::NEG_INFINITY };
+    [(lo - pad).max(floor), hi + pad]
 }
 
 pub fn render_curves(f: &mut Frame, area: Rect, metrics: &[crate::train::EpochMetrics]) {
@@ -235,14 +239,25 @@ pub fn render_curves(f: &mut Frame, area: Rect, metrics: &[crate::train::EpochMe
             .labels(vec![Line::raw("1"), Line::raw(format!("{}", n as usize))])
             .style(theme::DIM)
     };
+    // Fitted to the data (all three are fractions: kept within 0..1), so a curve that moves
+    // between 0.02 and 0.05 is not a flat line at the bottom.
+    let all: Vec<(f64, f64)> = score.iter().chain(&fail).chain(&cur).copied().collect();
+    let yb = bounds(&all);
+    let yb = [yb[0].max(0.0), yb[1].min(1.0).max(yb[0] + 1e-3)];
     f.render_widget(
         Chart::new(ds)
             .block(Block::default().borders(Borders::ALL).title(title))
+            .legend_position(Some(LegendPosition::TopLeft))
+            // Keep the legend (three names) unless the chart is tiny.
+            .hidden_legend_constraints((Constraint::Percentage(60), Constraint::Percentage(80)))
             .x_axis(x_axis())
             .y_axis(
                 Axis::default()
-                    .bounds([0.0, 1.0])
-                    .labels(vec![Line::raw("0"), Line::raw("1")])
+                    .bounds(yb)
+                    .labels(vec![
+                        Line::raw(format!("{:.2}", yb[0])),
+                        Line::raw(format!("{:.2}", yb[1])),
+                    ])
                     .style(theme::DIM),
             ),
         a,
