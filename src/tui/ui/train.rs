@@ -2,6 +2,7 @@
 
 use super::grid;
 use crate::tui::app::App;
+use crate::tui::player::agent_number;
 use crate::tui::theme;
 use crate::tui::worker::WorkerState;
 use ratatui::Frame;
@@ -9,7 +10,9 @@ use ratatui::layout::{Constraint, Layout, Rect};
 use ratatui::style::{Color, Style};
 use ratatui::symbols::Marker;
 use ratatui::text::{Line, Span};
-use ratatui::widgets::{Axis, Block, Borders, Chart, Dataset, Gauge, GraphType, Paragraph};
+use ratatui::widgets::{
+    Axis, Block, Borders, Chart, Dataset, Gauge, GraphType, LegendPosition, Paragraph,
+};
 
 pub fn render(app: &App, f: &mut Frame, area: Rect) {
     let Some(s) = &app.snapshot else {
@@ -51,16 +54,12 @@ pub fn render(app: &App, f: &mut Frame, area: Rect) {
         WorkerState::Stopped => Span::styled(" STOPPED ", theme::WARN),
         WorkerState::Failed(_) => Span::styled(" FAILED ", theme::BAD),
     };
-    let progress = if s.epochs > 0 {
-        (s.epoch as f64 + s.update_in_epoch as f64 / s.updates_per_epoch.max(1) as f64)
-            / s.epochs as f64
-    } else {
-        0.0
-    };
-    let remaining = if progress > 0.0 {
-        s.elapsed_s * (1.0 - progress) / progress
-    } else {
-        f64::NAN
+    let progress = crate::tui::app::progress(s);
+    let remaining = match app.remaining_s() {
+        Some((r, true)) => format!("~{} (estimating)", hms(r)),
+        Some((r, false)) => hms(r),
+        None if s.state == WorkerState::Running => "estimating".into(),
+        None => "-".into(),
     };
     let line1 = Line::from(vec![
         state,
@@ -71,21 +70,18 @@ pub fn render(app: &App, f: &mut Frame, area: Rect) {
             s.run_id.as_deref().unwrap_or("(created on start)")
         )),
     ]);
+    // Most wanted first, so an 80-column terminal still shows the clock and the ETA.
     let line2 = Line::raw(format!(
-        " epoch {}/{}  update {}/{} (total {})  {:.0} episodes/s  {:.0} agent-steps/s  elapsed {}  remaining {}",
+        " epoch {}/{}  update {}/{}  elapsed {}  remaining {}  {:.0} episodes/s  {:.0} agent-steps/s  {} updates in all",
         (s.epoch + 1).min(s.epochs.max(1)),
         s.epochs,
         s.update_in_epoch,
         s.updates_per_epoch,
-        s.updates,
+        hms(app.elapsed_s()),
+        remaining,
         s.episodes_per_s,
         s.agent_steps_per_s,
-        hms(s.elapsed_s),
-        if remaining.is_finite() {
-            hms(remaining)
-        } else {
-            "-".into()
-        }
+        s.updates,
     ));
     f.render_widget(Paragraph::new(vec![line1, line2]), head);
     f.render_widget(
@@ -96,8 +92,8 @@ pub fn render(app: &App, f: &mut Frame, area: Rect) {
         gauge,
     );
     // Live episode on the left, curves on the right.
-    let live = s
-        .episode
+    let live = app
+        .live
         .as_deref()
         .and_then(|r| Some((&r.scene, r.episodes.first()?)));
     let gw = live.and_then(|(_, e)| e.frames.first()).map_or(30, |fr| {
@@ -119,7 +115,7 @@ pub fn render(app: &App, f: &mut Frame, area: Rect) {
                 if let Some(pos) = a.pos {
                     outline = grid::window(scene, pos, scene.map.map_or(0, |m| m.vision));
                 }
-                who = format!("selected: slot {} {}", a.slot, a.label);
+                who = format!("selected: agent {} {}", agent_number(a.slot), a.label);
             }
             let mut lines = grid::lines(&fr.text_grid(), flash, &outline, &[]);
             lines.push(Line::raw(""));
@@ -166,7 +162,8 @@ fn hms(s: f64) -> String {
     format!("{}:{:02}:{:02}", s / 3600, (s / 60) % 60, s % 60)
 }
 
-/// (min, max) of a series with a little headroom.
+/// (min, max) of the points with a little headroom; never below zero when no point is (a
+/// loss, a rate), so the axis does not show impossible negative values.
 fn bounds(v: &[(f64, f64)]) -> [f64; 2] {
     let lo = v.iter().map(|p| p.1).fold(f64::INFINITY, f64::min);
     let hi = v.iter().map(|p| p.1).fold(f64::NEG_INFINITY, f64::max);
@@ -174,7 +171,8 @@ fn bounds(v: &[(f64, f64)]) -> [f64; 2] {
         return [0.0, 1.0];
     }
     let pad = ((hi - lo) * 0.1).max(1e-3);
-    [lo - pad, hi + pad]
+    let floor = if lo >= 0.0 { 0.0 } else { f64::NEG_INFINITY };
+    [(lo - pad).max(floor), hi + pad]
 }
 
 pub fn render_curves(f: &mut Frame, area: Rect, metrics: &[crate::train::EpochMetrics]) {
@@ -241,14 +239,25 @@ pub fn render_curves(f: &mut Frame, area: Rect, metrics: &[crate::train::EpochMe
             .labels(vec![Line::raw("1"), Line::raw(format!("{}", n as usize))])
             .style(theme::DIM)
     };
+    // Fitted to the data (all three are fractions: kept within 0..1), so a curve that moves
+    // between 0.02 and 0.05 is not a flat line at the bottom.
+    let all: Vec<(f64, f64)> = score.iter().chain(&fail).chain(&cur).copied().collect();
+    let yb = bounds(&all);
+    let yb = [yb[0].max(0.0), yb[1].min(1.0).max(yb[0] + 1e-3)];
     f.render_widget(
         Chart::new(ds)
             .block(Block::default().borders(Borders::ALL).title(title))
+            .legend_position(Some(LegendPosition::TopLeft))
+            // Keep the legend (three names) unless the chart is tiny.
+            .hidden_legend_constraints((Constraint::Percentage(60), Constraint::Percentage(80)))
             .x_axis(x_axis())
             .y_axis(
                 Axis::default()
-                    .bounds([0.0, 1.0])
-                    .labels(vec![Line::raw("0"), Line::raw("1")])
+                    .bounds(yb)
+                    .labels(vec![
+                        Line::raw(format!("{:.2}", yb[0])),
+                        Line::raw(format!("{:.2}", yb[1])),
+                    ])
                     .style(theme::DIM),
             ),
         a,
