@@ -9,11 +9,11 @@
 //! REINFORCE-style `sum adv logsoftmax(logits)[a] + sum w (v - ret)^2` (the notes scale both by
 //! 1/N; here `adv` and `w` carry the scale, as in the tape version). Forward and backward are
 //! written by hand on preallocated buffers, every product a direct `matrixmultiply::sgemm` (as
-//! the notes' code), tanh the rational one. Its gradients are checked against the tape's in
+//! the notes' code; through its bounds-checked wrapper `kernel::sgemm`), tanh the rational one. Its gradients are checked against the tape's in
 //! `tests::reference_gradients_match_the_tape`.
-#![allow(unsafe_code)]
 
 use commnet::nn::Mat;
+use commnet::nn::kernel::sgemm;
 use commnet::nn::tensor::fast_tanh;
 
 /// `c = a^(T?) b^(T?) (+ c)` on column-major matrices through matrixmultiply.
@@ -29,35 +29,18 @@ pub(super) fn mm(c: &mut Mat, a: &Mat, ta: bool, b: &Mat, tb: bool, acc: bool) {
         b.shape()
     };
     assert!(k == k2 && c.shape() == (m, n), "reference mm shapes");
-    let (rsa, csa) = if ta {
-        (a.nrows() as isize, 1)
-    } else {
-        (1, a.nrows() as isize)
-    };
-    let (rsb, csb) = if tb {
-        (b.nrows() as isize, 1)
-    } else {
-        (1, b.nrows() as isize)
-    };
-    // SAFETY: shapes checked above; c does not alias a or b (distinct borrows).
-    unsafe {
-        matrixmultiply::sgemm(
-            m,
-            k,
-            n,
-            1.0,
-            a.as_ptr(),
-            rsa,
-            csa,
-            b.as_ptr(),
-            rsb,
-            csb,
-            if acc { 1.0 } else { 0.0 },
-            c.as_mut_ptr(),
-            1,
-            m as isize,
-        );
-    }
+    let (rsa, csa) = if ta { (a.nrows(), 1) } else { (1, a.nrows()) };
+    let (rsb, csb) = if tb { (b.nrows(), 1) } else { (1, b.nrows()) };
+    let beta = if acc { 1.0 } else { 0.0 };
+    let (av, bv) = (a.as_slice(), b.as_slice());
+    sgemm(
+        (m, k, n),
+        1.0,
+        (av, rsa, csa),
+        (bv, rsb, csb),
+        beta,
+        (c.as_mut_slice(), 1, m),
+    );
 }
 
 /// Parameters in the notes' orientation (input x output) and their gradients.

@@ -32,8 +32,9 @@ pub fn reshape(m: &mut Mat, rows: usize, cols: usize, zero: bool) {
 
 /// `c = alpha * op(a) * op(b) + beta * c`, where `op(x)` is `x` or its transpose.
 ///
-/// Calls `matrixmultiply::sgemm` directly with strides. nalgebra's `tr_mul` does not use the fast
-/// GEMM (13.5 against 65 GFLOP/s, rust-stack-notes 2.3) and a transposed strided view passed to
+/// Calls `matrixmultiply::sgemm` directly with strides (`kernel::sgemm`, its bounds-checked
+/// wrapper) where the blocked kernel does not apply. nalgebra's `tr_mul` does not use the fast
+/// GEMM (several times slower, rust-stack-notes 2.3) and a transposed strided view passed to
 /// nalgebra's `gemm` is unsound for dimensions <= 5 (nalgebra#1616), so every product in the
 /// crate goes through here. With `beta == 0` the previous contents of `c` are never read, so
 /// `c` may hold garbage: backward passes use that to write a gradient's first contribution
@@ -66,46 +67,19 @@ pub fn gemm(c: &mut Mat, alpha: f32, a: &Mat, ta: bool, b: &Mat, tb: bool, beta:
         return;
     }
     // Column-major: element (i, j) sits at i + j * nrows, so row stride 1, column stride nrows.
-    let (rsa, csa) = if ta {
-        (a.nrows() as isize, 1)
-    } else {
-        (1, a.nrows() as isize)
-    };
-    let (rsb, csb) = if tb {
-        (b.nrows() as isize, 1)
-    } else {
-        (1, b.nrows() as isize)
-    };
-    let rsc = 1isize;
-    let csc = c.nrows() as isize;
+    let (rsa, csa) = if ta { (a.nrows(), 1) } else { (1, a.nrows()) };
+    let (rsb, csb) = if tb { (b.nrows(), 1) } else { (1, b.nrows()) };
+    let (rsc, csc) = (1, c.nrows());
+    let (av, bv) = (a.as_slice(), b.as_slice());
     // matrixmultiply runs 2x faster on these skinny shapes when the long dimension is m (50 x
-    // 2880 products: 49 GFLOP/s as m = 50, about 100 as m = 2880, measured here), so solve the
-    // transposed problem C^T = B^T A^T when n > m: the same memory, the strides swapped.
-    let (m, n, a_ptr, rsa, csa, b_ptr, rsb, csb, rsc, csc) = if n > m {
-        (n, m, b.as_ptr(), csb, rsb, a.as_ptr(), csa, rsa, csc, rsc)
+    // 2880 products), so solve the transposed problem C^T = B^T A^T when n > m: the same
+    // memory, the strides swapped.
+    if n > m {
+        let cv = (c.as_mut_slice(), csc, rsc);
+        super::kernel::sgemm((n, k, m), alpha, (bv, csb, rsb), (av, csa, rsa), beta, cv);
     } else {
-        (m, n, a.as_ptr(), rsa, csa, b.as_ptr(), rsb, csb, rsc, csc)
-    };
-    #[allow(unsafe_code)]
-    // SAFETY: the shapes were checked above, so every index sgemm forms from (m, k, n) and the
-    // strides lies inside the three buffers; `c` is borrowed mutably and cannot alias `a` or `b`.
-    unsafe {
-        matrixmultiply::sgemm(
-            m,
-            k,
-            n,
-            alpha,
-            a_ptr,
-            rsa,
-            csa,
-            b_ptr,
-            rsb,
-            csb,
-            beta,
-            c.as_mut_ptr(),
-            rsc,
-            csc,
-        );
+        let cv = (c.as_mut_slice(), rsc, csc);
+        super::kernel::sgemm((m, k, n), alpha, (av, rsa, csa), (bv, rsb, csb), beta, cv);
     }
 }
 
@@ -311,23 +285,7 @@ fn small_rows_gradient(
     })
 }
 
-/// Flush denormal floats to zero on this thread (x86-64: the FTZ and DAZ bits of MXCSR).
-///
-/// As a policy sharpens, log-probabilities of rejected actions fall below ln(f32::MIN_POSITIVE)
-/// and their gradients become denormal; every product with them then takes a microcode path
-/// about 100x slower. Measured here: a lever REINFORCE epoch went from 27 s to 179 s over 16
-/// epochs without this, at constant work. Values that small carry no information for training.
-/// Every rollout calls this on the thread it runs on (it is one register write).
-pub fn flush_denormals() {
-    #[cfg(target_arch = "x86_64")]
-    #[allow(unsafe_code, deprecated)]
-    // SAFETY: reading and writing MXCSR only changes this thread's floating-point mode; setting
-    // FTZ (bit 15) and DAZ (bit 6) is supported by every x86-64 CPU with SSE2/SSE3.
-    unsafe {
-        use std::arch::x86_64::{_mm_getcsr, _mm_setcsr};
-        _mm_setcsr(_mm_getcsr() | 0x8040);
-    }
-}
+pub use super::kernel::flush_denormals;
 
 /// tanh as a clamped 13/6 rational function (the coefficients of Eigen's fast tanh).
 ///
