@@ -1,7 +1,7 @@
 //! Hand-built situations with their exact next state, and whole games.
 
 use super::*;
-use crate::envs::Env;
+use crate::envs::{Env, EnvView};
 
 const A1: usize = 0;
 
@@ -399,12 +399,13 @@ fn the_map_is_drawn_with_both_teams_and_their_health() {
     assert_eq!(rows[2], "  .    .   a2+2  .    .");
     assert_eq!(rows[4], "  .    .    .    .    .");
     assert_eq!(rows[5], "step 0/40  A: 2 up, hp 5  B: 1 up, hp 1  running");
-    assert_eq!(g.grid_origin((3, 3)), Some((2, 10, CELL_CHARS)));
-    assert_eq!(g.grid_origin((6, 1)), None);
+    let map = g.scene().map.expect("combat has a map");
+    assert_eq!(map.origin((3, 3)), Some((2, 10, CELL_CHARS)));
+    assert_eq!(map.origin((6, 1)), None);
     assert_eq!(g.describe(1), "A2 hp 2 cd 1 at (3, 3)");
     assert_eq!(g.describe(3), "B2 down");
     assert_eq!(
-        g.action_names(),
+        g.scene().action_names,
         [
             "up", "down", "left", "right", "stay", "shoot A1", "shoot A2", "shoot B1", "shoot B2"
         ]
