@@ -4,6 +4,7 @@
 //! Dependencies run one way: [`nn`] <- [`model`] <- [`train`]; [`envs`] depends on nothing above.
 
 pub mod analysis;
+pub mod babi;
 pub mod envs;
 pub mod model;
 pub mod nn;

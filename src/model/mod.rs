@@ -3,6 +3,7 @@
 //! CommNet (Eq. 1-4: broadcast or local communication, skip connections, K hops or temporal
 //! recurrence with MLP, RNN or LSTM modules) and the baselines of section 4.1.
 
+pub mod babi;
 pub mod config;
 pub mod controller;
 
