@@ -6,6 +6,8 @@
 //! the checkpoint knows; [`Session::resume`] drops such lines and replays the epoch, which the
 //! seed derivation makes identical, so a resumed run's metrics equal an uninterrupted run's.
 
+pub mod babi;
+
 use crate::nn::Mat;
 use crate::runs::{NamedTensor, NamedTensorRef, RunDir, RunError, RunState, RunStatus};
 use crate::train::ExperimentConfig;

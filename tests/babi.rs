@@ -198,3 +198,148 @@ fn the_dataset_holds_out_the_last_tenth_and_batches_lay_agents_out_per_question(
     b.fill(&d2, d2.test.iter());
     assert_eq!(b.groups, vec![0..2, 2..4, 4..6]);
 }
+
+// ---------------------------------------------------------------------------------------------
+// Training runs on a tiny generated task.
+
+use commnet::session::TrainOutcome;
+use commnet::session::babi::BabiSession;
+use commnet::train::ExperimentConfig;
+use commnet::train::babi::BabiConfig;
+use std::sync::atomic::{AtomicBool, Ordering};
+
+/// "Where is X?" after each of three people has moved once: the answer is in one sentence
+/// chosen by the question, so an agent must know the question and the others must stay quiet.
+fn generated(n: usize, seed: u64) -> String {
+    let people = ["mary", "john", "sandra"];
+    let rooms = ["kitchen", "garden", "office", "hallway"];
+    let mut s = seed;
+    let mut next = |k: usize| {
+        s = s
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        ((s >> 33) % k as u64) as usize
+    };
+    let mut out = String::new();
+    for _ in 0..n {
+        let mut at = [0usize; 3];
+        for (i, p) in people.iter().enumerate() {
+            at[i] = next(rooms.len());
+            out.push_str(&format!("{} {p} went to the {}.\n", i + 1, rooms[at[i]]));
+        }
+        let q = next(3);
+        out.push_str(&format!(
+            "4 Where is {}?\t{}\t{}\n",
+            people[q],
+            rooms[at[q]],
+            q + 1
+        ));
+    }
+    out
+}
+
+fn tiny_experiment(dir: &Path, epochs: usize, comm: bool) -> ExperimentConfig {
+    write(dir, "qa1_gen_train.txt", &generated(400, 1));
+    write(dir, "qa1_gen_test.txt", &generated(100, 2));
+    let mut cfg: ExperimentConfig =
+        commnet::train::presets::load("babi-task1-commnet").expect("preset");
+    let commnet::train::TaskConfig::Babi(b) = &mut cfg.task else {
+        panic!("a bAbI preset")
+    };
+    let b: &mut BabiConfig = b;
+    b.data.dir = Some(dir.to_path_buf());
+    b.model.hidden = 16;
+    b.model.comm = comm;
+    b.train.epochs = epochs;
+    cfg.seed = 3;
+    cfg
+}
+
+fn metrics_without_times(run: &Path) -> Vec<serde_json::Value> {
+    let text = std::fs::read_to_string(run.join("metrics.jsonl")).expect("metrics");
+    text.lines()
+        .map(|l| {
+            let mut v: serde_json::Value = serde_json::from_str(l).expect("json line");
+            for k in ["questions_per_s", "epoch_s", "wall_s"] {
+                v.as_object_mut().expect("object").remove(k);
+            }
+            v
+        })
+        .collect()
+}
+
+#[test]
+fn a_seed_fixes_the_run_for_any_thread_count_and_a_resume_is_exact() {
+    let data = tempfile::tempdir().expect("temp dir");
+    let runs = tempfile::tempdir().expect("temp dir");
+    let cfg = tiny_experiment(data.path(), 3, true);
+    let never = AtomicBool::new(false);
+    let mut a = BabiSession::create(runs.path(), cfg.clone(), None, 1).expect("create");
+    assert_eq!(
+        a.train(&never, |_| {}).expect("train"),
+        TrainOutcome::Finished
+    );
+    let mut b = BabiSession::create(runs.path(), cfg.clone(), None, 2).expect("create");
+    b.train(&never, |_| {}).expect("train");
+    assert_eq!(a.trainer.model.params, b.trainer.model.params);
+    assert_eq!(a.trainer.best, b.trainer.best);
+    let ma = metrics_without_times(a.run.path());
+    assert_eq!(ma.len(), 3);
+    assert_eq!(ma, metrics_without_times(b.run.path()));
+    // Stop after the first epoch, then resume from the checkpoint: the same bits.
+    let mut c = BabiSession::create(runs.path(), cfg, None, 2).expect("create");
+    let stop = AtomicBool::new(false);
+    let out = c
+        .train(&stop, |_| stop.store(true, Ordering::SeqCst))
+        .expect("train");
+    assert_eq!(out, TrainOutcome::Stopped);
+    let id = c.run.id().to_string();
+    drop(c);
+    let mut c = BabiSession::resume(runs.path(), &id, None, 1).expect("resume");
+    assert_eq!(c.trainer.state.epoch, 1);
+    c.train(&never, |_| {}).expect("train");
+    assert_eq!(a.trainer.model.params, c.trainer.model.params);
+    assert_eq!(ma, metrics_without_times(c.run.path()));
+    // The test report uses the best-validation parameters.
+    let r = a.test().expect("test");
+    assert_eq!(r.task_error.len(), 1);
+    assert_eq!(
+        r.best_epoch,
+        ma.iter()
+            .min_by(|x, y| x["valid_error"]
+                .as_f64()
+                .partial_cmp(&y["valid_error"].as_f64())
+                .expect("finite"))
+            .map(|m| m["epoch"].as_u64().expect("epoch") as usize)
+            .expect("epochs")
+    );
+    // A different data file refuses the resume.
+    write(data.path(), "qa1_gen_train.txt", &generated(400, 9));
+    let e = BabiSession::resume(runs.path(), &id, None, 1)
+        .err()
+        .expect("refused");
+    assert!(e.to_string().contains("differ"), "{e}");
+}
+
+#[test]
+fn commnet_learns_the_tiny_task_and_beats_chance_by_far() {
+    let data = tempfile::tempdir().expect("temp dir");
+    let runs = tempfile::tempdir().expect("temp dir");
+    let cfg = tiny_experiment(data.path(), 20, true);
+    let never = AtomicBool::new(false);
+    let mut s = BabiSession::create(runs.path(), cfg, None, 2).expect("create");
+    let mut first = None;
+    s.train(&never, |m| {
+        first.get_or_insert(m.train_loss);
+    })
+    .expect("train");
+    let m = metrics_without_times(s.run.path());
+    let last = m.last().expect("epochs");
+    // Chance is 3/4 wrong; the answer is one of four rooms named in one of three sentences.
+    let r = s.test().expect("test");
+    assert!(r.test_error < 0.4, "test error {}", r.test_error);
+    assert!(
+        last["train_loss"].as_f64().expect("loss") < 0.5 * first.expect("an epoch"),
+        "{m:?}"
+    );
+}

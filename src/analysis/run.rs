@@ -145,6 +145,11 @@ pub fn analyze(
             let recs = record_episodes(tr, n, opts.eval_seed, opts.hardness, &[]);
             file.levers = Some(build_lever_study(&recs).map_err(err)?);
         }
+        TaskConfig::Babi(_) => {
+            return Err(err(
+                "the analysis studies the games; a bAbI run has none".into()
+            ));
+        }
         TaskConfig::Traffic(tc) => {
             let n = opts.episodes.unwrap_or(100);
             file.settings.episodes = n;

@@ -12,7 +12,7 @@ use std::time::Instant;
 
 /// Raise `stop` on Ctrl-C: training finishes the current update, saves a checkpoint of that
 /// exact point (all metrics are already on disk) and exits cleanly. A second Ctrl-C exits at once.
-fn install_ctrlc() -> Arc<AtomicBool> {
+pub(super) fn install_ctrlc() -> Arc<AtomicBool> {
     let stop = Arc::new(AtomicBool::new(false));
     let s = stop.clone();
     let _ = ctrlc::set_handler(move || {
@@ -32,6 +32,9 @@ pub fn train(dir: &Path, a: &TrainArgs) -> Result<()> {
                 "--resume continues a run with its saved configuration: --set and --seed cannot change it"
             );
         }
+        if commnet::session::babi::is_babi_run(dir, run) {
+            return super::babi::train(dir, a, None);
+        }
         let s =
             Session::resume(dir, run, t).with_context(|| format!("cannot resume run `{run}`"))?;
         println!(
@@ -48,6 +51,9 @@ pub fn train(dir: &Path, a: &TrainArgs) -> Result<()> {
             cfg.seed = seed;
         }
         let cfg = cfg.with_overrides(&a.sets)?;
+        if matches!(cfg.task, TaskConfig::Babi(_)) {
+            return super::babi::train(dir, a, Some(cfg));
+        }
         let s = Session::create(dir, cfg, t).context("cannot create the run")?;
         println!(
             "run {} ({}), seed {}, {} threads",
@@ -110,6 +116,9 @@ pub fn train(dir: &Path, a: &TrainArgs) -> Result<()> {
 }
 
 pub fn eval(dir: &Path, a: &EvalArgs) -> Result<()> {
+    if commnet::session::babi::is_babi_run(dir, &a.run) {
+        return super::babi::eval(dir, a);
+    }
     let s = Session::open(dir, &a.run, threads(a.threads))
         .with_context(|| format!("cannot open run `{}`", a.run))?;
     let n = a.episodes.unwrap_or(s.trainer.cfg.train.eval_episodes);

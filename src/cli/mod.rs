@@ -1,6 +1,7 @@
 //! The command line: argument parsing and the headless commands. Everything here is the edge of
 //! the program: errors become `anyhow` with context, nothing below panics on user input.
 
+mod babi;
 pub mod bench;
 mod bench_reference;
 pub mod commands;
@@ -110,6 +111,9 @@ pub struct TrainArgs {
     /// Print one line per epoch only (no per-update progress).
     #[arg(long)]
     pub quiet: bool,
+    /// bAbI: the data folder (else the run's saved one, else `COMMNET_BABI_DIR`).
+    #[arg(long, value_name = "DIR")]
+    pub babi_dir: Option<PathBuf>,
 }
 
 #[derive(clap::Args, Debug, Default)]
@@ -142,6 +146,12 @@ pub struct EvalArgs {
     /// Take each agent's most probable action instead of sampling (the code samples).
     #[arg(long)]
     pub greedy: bool,
+    /// bAbI: the data folder (else the run's saved one, else `COMMNET_BABI_DIR`).
+    #[arg(long, value_name = "DIR")]
+    pub babi_dir: Option<PathBuf>,
+    /// bAbI: further runs (other tasks of the same table) to evaluate into one table.
+    #[arg(long = "and", value_name = "RUN")]
+    pub and: Vec<String>,
 }
 
 #[derive(clap::Args, Debug)]

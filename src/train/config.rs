@@ -14,6 +14,8 @@ use thiserror::Error;
 pub enum TaskConfig {
     Levers(LeversConfig),
     Traffic(TrafficConfig),
+    /// bAbI question answering, one agent per sentence (trained by [`crate::train::babi`]).
+    Babi(crate::train::babi::BabiConfig),
 }
 
 impl TaskConfig {
@@ -21,6 +23,7 @@ impl TaskConfig {
         match self {
             TaskConfig::Levers(_) => "levers",
             TaskConfig::Traffic(_) => "traffic",
+            TaskConfig::Babi(_) => "babi",
         }
     }
 }

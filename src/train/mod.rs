@@ -1,5 +1,7 @@
 //! `train`: rollouts, losses, curricula and the training loop, on [`crate::model`].
 
+pub mod babi;
+mod babi_presets;
 mod columns;
 pub mod config;
 pub mod presets;

@@ -119,19 +119,22 @@ pub const PRESETS: &[(&str, &str)] = &[
 pub const DEFAULT_PRESET: &str = "traffic-medium-commnet-mlp";
 
 pub fn names() -> Vec<&'static str> {
-    PRESETS.iter().map(|(n, _)| *n).collect()
+    all().map(|(n, _)| *n).collect()
+}
+
+/// Every preset: the games', then bAbI's.
+fn all() -> impl Iterator<Item = &'static (&'static str, &'static str)> {
+    PRESETS.iter().chain(super::babi_presets::BABI_PRESETS)
 }
 
 /// Load a preset by name.
 pub fn load(name: &str) -> Result<ExperimentConfig, ConfigError> {
-    let (_, json) =
-        PRESETS
-            .iter()
-            .find(|(n, _)| *n == name)
-            .ok_or_else(|| ConfigError::UnknownPreset {
-                name: name.to_string(),
-                available: names().join(", "),
-            })?;
+    let (_, json) = all()
+        .find(|(n, _)| *n == name)
+        .ok_or_else(|| ConfigError::UnknownPreset {
+            name: name.to_string(),
+            available: names().join(", "),
+        })?;
     serde_json::from_str(json).map_err(|e| ConfigError::Invalid(format!("preset {name}: {e}")))
 }
 
@@ -139,7 +142,7 @@ pub fn load(name: &str) -> Result<ExperimentConfig, ConfigError> {
 mod tests {
     #[test]
     fn every_preset_parses_and_is_named_after_its_file() {
-        for (name, _) in super::PRESETS {
+        for (name, _) in super::all() {
             let c = super::load(name).unwrap_or_else(|e| panic!("{name}: {e}"));
             assert_eq!(&c.name, name);
             assert!(c.paper_cell.is_some(), "{name} names its paper cell");

@@ -110,6 +110,7 @@ pub fn make_env(task: &TaskConfig) -> Box<dyn Env> {
         TaskConfig::Traffic(c) => {
             Box::new(TrafficJunction::new(c.clone()).expect("validated by validate_task"))
         }
+        TaskConfig::Babi(_) => unreachable!("validate_task rejects bAbI: train::babi trains it"),
     }
 }
 
@@ -120,6 +121,9 @@ pub fn validate_task(task: &TaskConfig) -> Result<(), TrainError> {
         TaskConfig::Traffic(c) => c
             .validate()
             .map_err(|e| TrainError::Config(format!("task.{e}"))),
+        TaskConfig::Babi(_) => Err(TrainError::Config(
+            "a bAbI experiment has no environment: it is trained by train::babi".into(),
+        )),
     }
 }
 
