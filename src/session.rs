@@ -17,6 +17,8 @@ mod reconcile;
 
 pub use limits::{LimitError, check_config, check_episodes, check_threads};
 
+pub mod babi;
+
 use crate::nn::Mat;
 use crate::runs::{NamedTensor, NamedTensorRef, RunDir, RunError, RunLock, RunState, RunStatus};
 use crate::train::ExperimentConfig;

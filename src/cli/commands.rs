@@ -14,7 +14,7 @@ use std::time::Instant;
 /// exact point (all metrics are already on disk) and exits cleanly. A second Ctrl-C exits at once.
 ///
 /// SIGTERM and SIGHUP (`kill PID`, a closed terminal) stop training the same way.
-fn install_ctrlc() -> Arc<AtomicBool> {
+pub(super) fn install_ctrlc() -> Arc<AtomicBool> {
     let stop = Arc::new(AtomicBool::new(false));
     let s = stop.clone();
     let _ = ctrlc::set_handler(move || {
@@ -33,6 +33,9 @@ pub fn train(dir: &Path, a: &TrainArgs) -> Result<()> {
             bail!(
                 "--resume continues a run with its saved configuration: --set and --seed cannot change it"
             );
+        }
+        if commnet::session::babi::is_babi_run(dir, run) {
+            return super::babi::train(dir, a, None);
         }
         if a.restart {
             let s = Session::restart(dir, run, t)
@@ -60,6 +63,9 @@ pub fn train(dir: &Path, a: &TrainArgs) -> Result<()> {
             cfg.seed = seed;
         }
         let cfg = cfg.with_overrides(&a.sets)?;
+        if matches!(cfg.task, TaskConfig::Babi(_)) {
+            return super::babi::train(dir, a, Some(cfg));
+        }
         let s = Session::create(dir, cfg, t).context("cannot create the run")?;
         outln!(
             "run {} ({}), seed {}, {} threads",
@@ -127,6 +133,9 @@ pub fn train(dir: &Path, a: &TrainArgs) -> Result<()> {
 }
 
 pub fn eval(dir: &Path, a: &EvalArgs) -> Result<()> {
+    if commnet::session::babi::is_babi_run(dir, &a.run) {
+        return super::babi::eval(dir, a);
+    }
     if let Some(n) = a.episodes {
         commnet::session::check_episodes("--episodes", n)?;
     }

@@ -16,6 +16,8 @@ pub enum TaskConfig {
     Levers(LeversConfig),
     Traffic(TrafficConfig),
     Combat(CombatConfig),
+    /// bAbI question answering, one agent per sentence (trained by [`crate::train::babi`]).
+    Babi(crate::train::babi::BabiConfig),
 }
 
 impl TaskConfig {
@@ -24,6 +26,7 @@ impl TaskConfig {
             TaskConfig::Levers(_) => "levers",
             TaskConfig::Traffic(_) => "traffic",
             TaskConfig::Combat(_) => "combat",
+            TaskConfig::Babi(_) => "babi",
         }
     }
 }

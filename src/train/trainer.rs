@@ -117,6 +117,7 @@ pub fn make_env(task: &TaskConfig) -> Box<dyn Env> {
         TaskConfig::Combat(c) => {
             Box::new(Combat::new(c.clone()).expect("validated by validate_task"))
         }
+        TaskConfig::Babi(_) => unreachable!("validate_task rejects bAbI: train::babi trains it"),
     }
 }
 
@@ -128,6 +129,9 @@ pub fn validate_task(task: &TaskConfig) -> Result<(), TrainError> {
             .validate()
             .map_err(|e| TrainError::Config(format!("task.{e}"))),
         TaskConfig::Combat(c) => c.validate().map_err(|e| TrainError::Config(e.to_string())),
+        TaskConfig::Babi(_) => Err(TrainError::Config(
+            "a bAbI experiment has no environment: it is trained by train::babi".into(),
+        )),
     }
 }
 
