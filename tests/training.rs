@@ -236,6 +236,10 @@ fn every_preset_builds_and_takes_a_training_step() {
                 "train.updates_per_epoch=1".into(),
             ])
             .unwrap();
+        if matches!(cfg.task, commnet::train::TaskConfig::Babi(_)) {
+            // bAbI has no environment: its own trainer (`train::babi`) is tested in tests/babi.rs.
+            continue;
+        }
         let mut t = Trainer::new(cfg, 2).unwrap_or_else(|e| panic!("{name}: {e}"));
         let before = weights(&t);
         let s = t.update_once().unwrap_or_else(|e| panic!("{name}: {e}"));
