@@ -21,7 +21,7 @@ pub struct BabiDataConfig {
     pub tasks: Vec<usize>,
     /// The last fraction of each task's training questions held out for validation.
     pub valid_fraction: f64,
-    /// One agent per sentence, the last `max_sentences` of the story at most (50, notes 3.5).
+    /// One agent per sentence, the last `max_sentences` of the story at most (50, original-code §4.7).
     pub max_sentences: usize,
     /// Append the time word "t = J - j + 1" to sentence j (Appendix E; the code's `enable_time`).
     pub time_words: bool,

@@ -140,13 +140,13 @@ fn fwd_bwd(model: &Controller, tape: &mut Tape, scratch: &mut Scratch, s: &Shard
 /// The reference network (decisions §7.1) written on the tape:
 /// h0 = tanh(E x + b), then K = 2 times h = tanh(H_k h + C_k mean_others(h) + b_k), a 2-action
 /// head and a value head, REINFORCE-style loss. Dense 100-d input, like the hand-fused code.
-struct NotesNet {
+struct ReferenceNet {
     params: commnet::nn::Params,
     x: Mat,
 }
 
-impl NotesNet {
-    fn new(n: usize) -> NotesNet {
+impl ReferenceNet {
+    fn new(n: usize) -> ReferenceNet {
         let mut rng = SmallRng::seed_from_u64(3);
         let mut p = commnet::nn::Params::new();
         p.add_normal("e", D, INPUT, 0.1, &mut rng);
@@ -160,7 +160,7 @@ impl NotesNet {
         p.add_normal("ba", 2, 1, 0.1, &mut rng);
         p.add_normal("wv", 1, D, 0.1, &mut rng);
         p.add_normal("bv", 1, 1, 0.1, &mut rng);
-        NotesNet {
+        ReferenceNet {
             params: p,
             x: Mat::from_fn(INPUT, n, |i, j| ((i * 7 + j * 13) % 11) as f32 * 0.1 - 0.5),
         }
@@ -203,9 +203,9 @@ impl NotesNet {
     }
 }
 
-/// The hand-fused reference on the same data and weights as [`NotesNet`] over `episodes`.
+/// The hand-fused reference on the same data and weights as [`ReferenceNet`] over `episodes`.
 fn reference_net(episodes: usize) -> Reference {
-    let net = NotesNet::new(episodes * J);
+    let net = ReferenceNet::new(episodes * J);
     let s = shard_input(episodes);
     Reference::new(
         net.x.transpose(),
@@ -224,7 +224,7 @@ fn reference_net(episodes: usize) -> Reference {
 fn run_only(a: &BenchArgs) -> Result<bool> {
     if let Some(n) = a.autodiff_only {
         let input = shard_input(B);
-        let net = NotesNet::new(B * J);
+        let net = ReferenceNet::new(B * J);
         let mut tape = Tape::new();
         net.fwd_bwd(&mut tape, &input);
         let (t, cpu0) = (Instant::now(), cpu_seconds());
@@ -346,13 +346,14 @@ pub fn run(a: &BenchArgs) -> Result<()> {
     } else {
         Duration::from_secs(2)
     };
-    let notes = [4.25f64, 2.27];
+    // The hand-fused reference's published times, 1 and 2 threads (decisions §7.1).
+    let published = [4.25f64, 2.27];
     println!("{}", machine_line());
     println!(
-        "== autodiff forward+backward of the notes' network (dense input {INPUT}, hidden {D}, K = 2, {B} episodes x {J} agents),"
+        "== autodiff forward+backward of the reference network (decisions §7.1) (dense input {INPUT}, hidden {D}, K = 2, {B} episodes x {J} agents),"
     );
     println!(
-        "   timed in alternation with the notes' hand-fused code re-implemented here (bench_reference.rs: agents as rows,"
+        "   timed in alternation with that network's hand-fused code re-implemented here (bench_reference.rs: agents as rows,"
     );
     println!("   hand-written backward, matrixmultiply), so both see the same machine state");
     for (ti, &threads) in [1usize, 2].iter().enumerate() {
@@ -360,8 +361,8 @@ pub fn run(a: &BenchArgs) -> Result<()> {
             .num_threads(threads)
             .build()?;
         let inputs: Vec<ShardInput> = (0..threads).map(|_| shard_input(B / threads)).collect();
-        let nets: Vec<NotesNet> = (0..threads)
-            .map(|_| NotesNet::new(B / threads * J))
+        let nets: Vec<ReferenceNet> = (0..threads)
+            .map(|_| ReferenceNet::new(B / threads * J))
             .collect();
         let mut tapes: Vec<Tape> = (0..threads).map(|_| Tape::new()).collect();
         let mut refs: Vec<Reference> = (0..threads).map(|_| reference_net(B / threads)).collect();
@@ -388,12 +389,12 @@ pub fn run(a: &BenchArgs) -> Result<()> {
         let (ms, rms) = (t.as_secs_f64() * 1e3, r.as_secs_f64() * 1e3);
         println!(
             "  {threads} thread{}: autodiff {ms:6.2} ms/step ({:>7.0} agent-rows/s), hand-fused here {rms:6.2} ms: ratio {:.2}x; \
-             to the notes' {:.2} ms: {:.2}x (target <= 1.5x)",
+             to its published {:.2} ms: {:.2}x (target <= 1.5x)",
             if threads == 1 { " " } else { "s" },
             (B * J) as f64 / t.as_secs_f64(),
             ms / rms,
-            notes[ti],
-            ms / notes[ti]
+            published[ti],
+            ms / published[ti]
         );
     }
     println!(
@@ -649,7 +650,7 @@ mod tests {
     #[test]
     fn reference_gradients_match_the_tape() {
         let episodes = 6;
-        let net = NotesNet::new(episodes * J);
+        let net = ReferenceNet::new(episodes * J);
         let input = shard_input(episodes);
         let mut tape = Tape::new();
         net.fwd_bwd(&mut tape, &input);

@@ -36,7 +36,7 @@ pub struct MapGeometry {
     /// Characters per cell.
     pub cell_chars: usize,
     /// The agents' vision radius v in cells: each observes the (2v+1) x (2v+1) window centred
-    /// on itself (notes section 1).
+    /// on itself (original-code §2).
     pub vision: i32,
 }
 

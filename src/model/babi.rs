@@ -174,7 +174,7 @@ impl BabiModel {
     }
 
     /// How many modules read the story table: the encoder and every hop's skip term. The code
-    /// updates a shared table once per module that uses it (notes 4.8's quirk, docs/babi.md).
+    /// updates a shared table once per module that uses it (original-code §5.8's quirk, docs/babi.md).
     pub fn story_table_uses(&self) -> usize {
         1 + if self.cfg.skip { self.hops.len() } else { 0 }
     }

@@ -513,7 +513,7 @@ fn grad_hear_linear_clique_and_local() {
     }
 }
 
-/// The parameters of a CommNet-LSTM-like step (notes 3.2) of hidden size `d`: W, C, their
+/// The parameters of a CommNet-LSTM-like step (original-code §4.2) of hidden size `d`: W, C, their
 /// biases, a 5-word embedding table, a 2-row head and the table's bias (in that order).
 fn lstm_hear_params(d: usize, seed: u64) -> Params {
     rand_params(
@@ -566,7 +566,7 @@ fn lstm_hear_step(
 
 /// `hear_linear` against the two-product form it replaces (`linear_acc_into`, `comm`,
 /// `linear_acc_into`), in an LSTM-like recurrence with truncated, overlapping backward passes
-/// and deferred weight gradients (notes 4.3): the same values and gradients up to float
+/// and deferred weight gradients (original-code §5.3): the same values and gradients up to float
 /// rounding, the same with deferral as without.
 #[test]
 fn hear_linear_matches_the_two_product_form() {

@@ -1,4 +1,4 @@
-//! The LSTM cell's elementwise loops (notes 3.1), forward and backward, over column-major
+//! The LSTM cell's elementwise loops (original-code §4.1), forward and backward, over column-major
 //! blocks: a 4d x N gate matrix whose column j is [forget, input, output, candidate] for agent
 //! j, and d x N states. Each is compiled twice by [`wide_fn!`] and written so that both copies
 //! vectorise (slices cut to length d before the loop, no branches in it): in scalar form the
@@ -13,7 +13,7 @@ fn put<const FIRST: bool>(o: &mut f32, v: f32) {
 }
 
 wide_fn! {
-    /// The LSTM step's forward in one sweep (notes 3.1): per column, the gate activations
+    /// The LSTM step's forward in one sweep (original-code §4.1): per column, the gate activations
     /// (sigmoid on the forget, input and output blocks, tanh on the candidate), then
     /// c = f * c_prev + i * g and h = tanh(c) * o while the column's gates are still in L1.
     /// The same operations as three loops over the whole block would do (bit-identical), but
@@ -99,7 +99,7 @@ fn step_forward_body<const IN_PLACE: bool>(
 }
 
 wide_fn! {
-    /// The whole LSTM step's backward in one sweep (the h node's and the cell's, notes 3.1):
+    /// The whole LSTM step's backward in one sweep (the h node's and the cell's, original-code §4.1):
     /// dc = dcn + dh * o * (1 - tanh(c)^2), with tanh(c) as the forward stored it in `tc` and
     /// dcn the gradient c received from the next step (absent: `dcn` empty), then d pre =
     /// [dc c_prev f(1-f), dc g i(1-i), dh tanh(c) o(1-o), dc i (1-g^2)] and dc_prev (+)= dc * f
@@ -107,7 +107,7 @@ wide_fn! {
     /// `quiet[j]` tells whether column j received no gradient at all (so gave zeros).
     /// The same operations in the same order as three separate loops would do (bit-identical),
     /// but each column's activations are read once: the truncated BPTT runs this 2-3 times per
-    /// step (notes 4.3), over data that has left the L2 cache.
+    /// step (original-code §5.3), over data that has left the L2 cache.
     #[allow(clippy::too_many_arguments)]
     pub fn cell_backward(
         d: usize,

@@ -17,10 +17,10 @@ pub trait Optimizer: Send {
     fn set_learning_rate(&mut self, lr: f32);
 }
 
-/// RMSProp with Torch's `optim.rmsprop` semantics (notes 4.4): no momentum, no centring,
+/// RMSProp with Torch's `optim.rmsprop` semantics (original-code §5.4): no momentum, no centring,
 /// `m <- a m + (1 - a) g^2` from m = 0, `theta <- theta - lr g / (sqrt(m) + eps)`.
 /// Defaults match what the original code actually ran: decay 0.97 and eps 1e-8 (the documented
-/// 1e-6 never reached the optimiser because of the `rmsprob_eps` typo, notes 6.7).
+/// 1e-6 never reached the optimiser because of the `rmsprob_eps` typo, original-code §7.7).
 #[derive(Clone, Debug)]
 pub struct RmsProp {
     pub lr: f32,
@@ -99,7 +99,7 @@ impl Optimizer for RmsProp {
 }
 
 /// Adam with bias correction (Kingma & Ba); eps is added to sqrt(v_hat), as in the bAbI code
-/// (notes 4.8: beta1 0.9, beta2 0.99, eps 1e-6).
+/// (original-code §5.8: beta1 0.9, beta2 0.99, eps 1e-6).
 #[derive(Clone, Debug)]
 pub struct Adam {
     pub lr: f32,
@@ -187,7 +187,7 @@ impl Optimizer for Adam {
     }
 }
 
-/// Plain SGD with the lever code's annealing (notes 4.7): lr_s = lr A / (s - 1 + A) for the s-th
+/// Plain SGD with the lever code's annealing (original-code §5.7): lr_s = lr A / (s - 1 + A) for the s-th
 /// step, floored at 1e-5 lr. `anneal = 0` keeps the rate constant.
 #[derive(Clone, Debug)]
 pub struct Sgd {
@@ -259,7 +259,7 @@ pub fn global_norm(grads: &[Mat]) -> f32 {
 }
 
 /// Scale the gradients so their global norm is at most `max_norm` (`--max_grad_norm`,
-/// notes 4.4); returns the norm before clipping. `max_norm <= 0` disables clipping.
+/// original-code §5.4); returns the norm before clipping. `max_norm <= 0` disables clipping.
 pub fn clip_global_norm(grads: &mut [Mat], max_norm: f32) -> f32 {
     let n = global_norm(grads);
     if max_norm > 0.0 && n > max_norm {

@@ -21,7 +21,7 @@ impl Params {
     }
 
     /// Add a parameter drawn from N(0, std^2). The paper and the original code draw *every*
-    /// parameter, biases included, from N(0, 0.2^2) (notes 3.3, `--init_std 0.2`).
+    /// parameter, biases included, from N(0, 0.2^2) (original-code §4.5, `--init_std 0.2`).
     pub fn add_normal(
         &mut self,
         name: &str,

@@ -34,7 +34,7 @@ pub fn reshape(m: &mut Mat, rows: usize, cols: usize, zero: bool) {
 ///
 /// Calls `matrixmultiply::sgemm` directly with strides (`kernel::sgemm`, its bounds-checked
 /// wrapper) where the blocked kernel does not apply. nalgebra's `tr_mul` does not use the fast
-/// GEMM (several times slower, rust-stack-notes 2.3) and a transposed strided view passed to
+/// GEMM (several times slower, decisions §7.2) and a transposed strided view passed to
 /// nalgebra's `gemm` is unsound for dimensions <= 5 (nalgebra#1616), so every product in the
 /// crate goes through here. With `beta == 0` the previous contents of `c` are never read, so
 /// `c` may hold garbage: backward passes use that to write a gradient's first contribution
@@ -289,8 +289,8 @@ pub use super::kernel::flush_denormals;
 
 /// tanh as a clamped 13/6 rational function (the coefficients of Eigen's fast tanh).
 ///
-/// Max abs error about 3e-7 on [-10, 10], and 7x faster than libm's `tanhf` (rust-stack-notes
-/// 2.4), which would otherwise take 40% of a training step. Written with plain `a * b + c`:
+/// Max abs error about 3e-7 on [-10, 10], and 7x faster than libm's `tanhf` (decisions
+/// §7.3), which would otherwise take 40% of a training step. Written with plain `a * b + c`:
 /// `f32::mul_add` is a software call on the default target.
 #[inline(always)]
 pub fn fast_tanh(x: f32) -> f32 {

@@ -49,7 +49,7 @@ pub struct BabiTrainConfig {
     pub lr: f32,
     pub beta1: f32,
     pub beta2: f32,
-    /// Added to sqrt(v) (the code's Adam, notes 4.8).
+    /// Added to sqrt(v) (the code's Adam, original-code §5.8).
     pub eps: f32,
     /// Per-tensor clipping threshold (40; 0 = off).
     pub clip: f32,
@@ -533,7 +533,7 @@ fn pass<'a>(
     t
 }
 
-/// The code's Adam step (notes 4.8): `p -= lr sqrt(1 - b2^t) / (1 - b1^t) m / (sqrt(v) + eps)`.
+/// The code's Adam step (original-code §5.8): `p -= lr sqrt(1 - b2^t) / (1 - b1^t) m / (sqrt(v) + eps)`.
 fn adam(t: &BabiTrainConfig, step: u64, p: &mut Mat, g: &Mat, m: &mut Mat, v: &mut Mat) {
     let (b1, b2) = (t.beta1, t.beta2);
     let c1 = 1.0 - b1.powi(step as i32);

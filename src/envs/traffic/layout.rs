@@ -362,7 +362,7 @@ mod tests {
     }
 
     #[test]
-    fn easy_layout_matches_the_notes() {
+    fn easy_layout_matches_the_original_code() {
         let l = Layout::easy();
         check_routes_well_formed(&l);
         check_destinations_are_terminal(&l);
@@ -388,7 +388,7 @@ mod tests {
     }
 
     #[test]
-    fn medium_layout_matches_the_notes() {
+    fn medium_layout_matches_the_original_code() {
         let l = Layout::medium();
         check_routes_well_formed(&l);
         check_destinations_are_terminal(&l);
@@ -417,7 +417,7 @@ mod tests {
     }
 
     #[test]
-    fn hard_layout_matches_the_notes() {
+    fn hard_layout_matches_the_original_code() {
         let l = Layout::hard();
         check_routes_well_formed(&l);
         check_destinations_are_terminal(&l);

@@ -86,7 +86,7 @@ fn observe_by_definition(e: &TrafficJunction, slot: usize) -> Vec<u32> {
 }
 
 #[test]
-fn input_dims_match_the_notes() {
+fn input_dims_match_the_original_code() {
     let dim = |c: TrafficConfig| TrafficJunction::new(c).unwrap().spec().input_dim;
     assert_eq!(dim(TrafficConfig::medium()), 2016);
     assert_eq!(dim(TrafficConfig::hard()), 3654);

@@ -115,7 +115,7 @@ mod tests {
     use super::*;
 
     #[test]
-    fn vocab_sizes_match_the_notes() {
+    fn vocab_sizes_match_the_original_code() {
         assert_eq!(Vocab::traffic(TrafficVersion::Easy, 0).len(), 224);
         assert_eq!(Vocab::traffic(TrafficVersion::Medium, 0).len(), 224);
         assert_eq!(Vocab::traffic(TrafficVersion::Hard, 0).len(), 406);

@@ -169,7 +169,7 @@ fn gemm_with(
 /// `c[:, j'] = alpha * A * b[:, j'] + beta * c[:, j']` for the columns `j'` of `cols` only: B's
 /// column j' is the k floats at `b[j' * ldb..]` and C's the m floats at `c[j' * ldc..]`. This is
 /// [`try_gemm`] with the long operand's columns picked by index instead of by stride, so that
-/// products over a subset of a batch's columns (the LSTM's communication classes, notes 3.2 and
+/// products over a subset of a batch's columns (the LSTM's communication classes, original-code §4.2 and
 /// `Graph::hear_linear`) read and write the batch in place, without a gather and a scatter.
 /// Returns false, touching nothing, unless [`suits`].
 #[allow(clippy::too_many_arguments)]

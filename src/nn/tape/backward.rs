@@ -19,7 +19,7 @@ impl<'a> Graph<'a> {
     /// Defer the weight gradients of parameter layers (linear W, embedding tables) while on:
     /// each backward pass adds a node's output gradient into a per-node sum instead of forming
     /// dW = g x^T, and [`Graph::flush_param_grads`] forms (sum g) x^T once. Exact by linearity,
-    /// and the point of it for truncated BPTT (notes 4.3): there every step is covered by 2-3
+    /// and the point of it for truncated BPTT (original-code §5.3): there every step is covered by 2-3
     /// overlapping windows, so the weight products drop from 100 to 40 per 40-step episode.
     pub fn set_defer_param_grads(&mut self, on: bool) {
         let t = &mut *self.tape;
@@ -72,7 +72,7 @@ impl<'a> Graph<'a> {
     }
 
     /// Backpropagate from `seeds` (each seeded with gradient 1 everywhere), visiting only nodes
-    /// with index >= `lowest`: gradients stop at that mark. Truncated BPTT (notes 4.3) needs one
+    /// with index >= `lowest`: gradients stop at that mark. Truncated BPTT (original-code §5.3) needs one
     /// such pass per chunk, with the chunk's losses and the window's first node; the trainer runs
     /// them all at once with [`Self::backward_passes`].
     pub fn backward_from(&mut self, seeds: &[Var], lowest: usize) {
@@ -88,7 +88,7 @@ impl<'a> Graph<'a> {
     /// lowest node, with its own node gradients ("lanes"): the same result as calling
     /// [`Self::backward_from`] once per pass in the given order, but the sweep goes down the
     /// tape once and, at each node, runs that node's backward for every pass that covers it
-    /// before moving on. Why: truncated BPTT (notes 4.3) crosses each step 2-3 times, and a
+    /// before moving on. Why: truncated BPTT (original-code §5.3) crosses each step 2-3 times, and a
     /// step's activations (the LSTM's gates, 4d x N) are several megabytes, so pass after pass
     /// they came back from memory; here the second and third passes read them while they are
     /// still in cache. Exact: each node sees the passes in the given order, and a node's

@@ -81,7 +81,7 @@ impl CommGraph {
     }
 
     /// Broadcast mean over the other *alive* agents of each episode (Eq. 2 with the active mask
-    /// of notes 3.2): `groups[g]` is the column range of episode g; dead agents send and receive
+    /// of original-code §4.2): `groups[g]` is the column range of episode g; dead agents send and receive
     /// nothing.
     pub fn broadcast(&mut self, groups: &[std::ops::Range<usize>], alive: &[bool]) {
         self.clear();

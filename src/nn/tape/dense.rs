@@ -96,7 +96,7 @@ impl<'a> Graph<'a> {
 
     /// Embedding bag: column j of the output is the sum of the table's columns named by
     /// `idx[offsets[j]..offsets[j + 1]]`, plus `bias`. This is exactly `E x + b` for the binary
-    /// observation vector x (notes section 1), at the cost of the active words only.
+    /// observation vector x (original-code §2), at the cost of the active words only.
     /// `table` is d x V: each word's embedding is a contiguous column.
     pub fn embed_bag(
         &mut self,

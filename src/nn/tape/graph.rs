@@ -314,7 +314,7 @@ impl<'a> Graph<'a> {
         self.input_with(rows, cols, |o| o.fill(0.0))
     }
 
-    /// A constant filled with `value` (the recurrent models start h and c at 0.1, notes 3.1).
+    /// A constant filled with `value` (the recurrent models start h and c at 0.1, original-code §4.1).
     pub fn constant(&mut self, rows: usize, cols: usize, value: f32) -> Var {
         self.input_with(rows, cols, |o| o.fill(value))
     }

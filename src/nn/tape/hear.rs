@@ -38,7 +38,7 @@ impl HearOp {
 
 impl<'a> Graph<'a> {
     /// `base + W x + C comm(x) + b_W + b_C`, the recurrent CommNet-LSTM step's pre-activation
-    /// `E x + W h + C mean_{j != i} h_j` (notes 3.2: the LSTM's C acts after the mean), where
+    /// `E x + W h + C mean_{j != i} h_j` (original-code §4.2: the LSTM's C acts after the mean), where
     /// nothing else reads `base`, now or later (as for [`Self::linear_acc_into`]).
     ///
     /// Why one op: on the broadcast graph of Eq. (2) the mean is `w (S - h_t)` over a clique
@@ -46,7 +46,7 @@ impl<'a> Graph<'a> {
     /// `(W - w C) h_t + w C S`: one product per column with the matrix of its class (a clique
     /// weight, or 0 for the dead and the alone), plus one per clique, where `W h` and `C mean(h)`
     /// took two per column. The backward pass is the transpose, `dh_t = (W - w C)^T g_t +
-    /// C^T (w sum_{u in clique} g_u)`, so every truncated-BPTT pass (notes 4.3) saves a product
+    /// C^T (w sum_{u in clique} g_u)`, so every truncated-BPTT pass (original-code §5.3) saves a product
     /// per column too, and so do the weight gradients (see `hear_weight_grads`). The results
     /// equal the two-product form's up to float rounding. Graphs that are not clique partitions
     /// (local range, Eq. 3) are computed in the two-product form.
@@ -550,7 +550,7 @@ fn hear_weight_grads(
 
 /// The columns of `cc` where `g` is not all zero, into `live`. Used on the class of weight 0
 /// (dead slots and lone agents): under truncated BPTT a parked slot whose car has gone gets no
-/// gradient until a later step of the pass re-uses it, often never (notes 3.2 point 5, 4.3),
+/// gradient until a later step of the pass re-uses it, often never (original-code §4.3, §5.3),
 /// and its products would only add exact zeros.
 fn live_columns(g: &Mat, cc: &[u32], live: &mut Vec<u32>) {
     let r = g.nrows().max(1);

@@ -1,4 +1,4 @@
-//! The LSTM cell (notes 3.1) as three nodes with one forward sweep and one backward sweep; the
+//! The LSTM cell (original-code §4.1) as three nodes with one forward sweep and one backward sweep; the
 //! elementwise loops themselves are in `lstm_cell`.
 
 use super::Var;
@@ -9,7 +9,7 @@ use crate::nn::lstm_cell;
 use crate::nn::tensor::Mat;
 
 impl<'a> Graph<'a> {
-    /// One LSTM cell (notes 3.1) from the 4d x N pre-activation, blocks in the original code's
+    /// One LSTM cell (original-code §4.1) from the 4d x N pre-activation, blocks in the original code's
     /// order [forget, input, output, candidate], and the previous cell state: returns (h, c) with
     /// c = f * c_prev + i * g and h = tanh(c) * o, where f, i, o are sigmoids and g a tanh.
     ///

@@ -6,7 +6,7 @@
 //! communication product [`Graph::hear_linear`], an LSTM cell) so that a CommNet step is a few
 //! dozen nodes, not thousands.
 //!
-//! Speed rules (rust-stack-notes 2): a [`Tape`] is a workspace reused from step to step: node
+//! Speed rules (decisions §7.1): a [`Tape`] is a workspace reused from step to step: node
 //! values, gradients and the small index arenas keep their allocations, so after the first
 //! forward nothing is allocated; every product goes through [`gemm`](super::gemm); gradients are
 //! written with `beta = 0` on their first contribution instead of zeroing buffers; `tanh` is the

@@ -60,7 +60,7 @@ pub(super) enum Op {
     HearLinear(HearOp),
     LstmGates(Var),
     /// tanh(c) of the cell node right after it, written by the forward sweep for the
-    /// backward's use (it is read 2-3 times per step under truncated BPTT, notes 4.3, instead
+    /// backward's use (it is read 2-3 times per step under truncated BPTT, original-code §5.3, instead
     /// of being evaluated each time). A store, not a function: it never receives a gradient.
     LstmTanh,
     LstmCell {

@@ -59,7 +59,7 @@ pub(super) struct Sink<'s> {
     pub(super) uses: &'s [u32],
     pub(super) spare: &'s mut Spare,
     /// The pass's lowest node: gradients of nodes below it would never be read (truncated
-    /// BPTT's window ends there, notes 4.3), so they are not formed. Parameters still take
+    /// BPTT's window ends there, original-code §5.3), so they are not formed. Parameters still take
     /// theirs.
     pub(super) lowest: usize,
 }
