@@ -17,12 +17,15 @@
 //! gradients up to summation order); early in the curriculum most slots are untouched, so this
 //! does a fraction of the work. Recording turns it off, to show every slot.
 
+mod loss;
+
 use super::columns::SharedColumns;
 use super::config::{BaselineConfig, Bptt, LossScale, Method, ReturnMode};
 use super::seeds;
 use crate::envs::Env;
 use crate::model::{Carry, Controller, Scratch, StepBatch};
 use crate::nn::{CommGraph, Tape, Var};
+use loss::{LossTerms, Passes, backward, supervised_loss};
 use rand::rngs::SmallRng;
 use rand::{RngExt, SeedableRng};
 
@@ -112,45 +115,105 @@ struct StepRec {
     mark: usize,
 }
 
+/// The shape of one run: episodes, slots per episode, the step limit and action heads.
+#[derive(Clone, Copy)]
+struct Dims {
+    n_ep: usize,
+    j_slots: usize,
+    t_max: usize,
+    n_heads: usize,
+}
+
+/// How the model lays out a step's columns and who hears whom.
+#[derive(Clone, Copy)]
+struct Layout {
+    /// Every slot gets a column, alive or not (recurrent modules keep evolving dead slots).
+    all_slots: bool,
+    /// Agents hear last step's messages (recurrent modules), over last step's graph.
+    delayed: bool,
+    /// Chebyshev communication range, or everyone in the episode.
+    range: Option<u32>,
+    /// Untouched slots share one column per episode (see the module docs).
+    share: bool,
+    /// Discrete words, heard from the previous step.
+    discrete: bool,
+}
+
+impl Layout {
+    fn of(model: &Controller, share_pristine: bool) -> Self {
+        let all_slots = model.needs_all_slots();
+        let delayed = model.comm_is_delayed();
+        let kind = model.spec.cfg.kind;
+        // Only where the columns are free to move: not the fully-connected baseline (fixed slot
+        // order) nor discrete words (carried per slot).
+        let share = share_pristine
+            && all_slots
+            && delayed
+            && matches!(
+                kind,
+                crate::model::ModelKind::CommNet | crate::model::ModelKind::Independent
+            );
+        Self {
+            all_slots,
+            delayed,
+            range: model.spec.cfg.comm_range,
+            share,
+            discrete: delayed && kind == crate::model::ModelKind::Discrete,
+        }
+    }
+}
+
+/// Step 1's buffers: the current step's columns (one per evaluated slot), their observations
+/// as an embedding bag, and the communication graphs.
+#[derive(Default)]
+struct StepColumns {
+    offsets: Vec<u32>,
+    idx: Vec<u32>,
+    slots: Vec<u32>,
+    alive: Vec<bool>,
+    /// Each episode's columns (a range of this step's).
+    groups: Vec<std::ops::Range<usize>>,
+    graph_now: CommGraph,
+    /// The graph a recurrent module hears: last step's.
+    graph_prev: CommGraph,
+    prev_words: Vec<u32>,
+}
+
+/// What the run records over its steps, per column and per step: what the loss reads.
+#[derive(Default)]
+struct Trajectory {
+    /// Per column, over all steps: episode, slot, action(s) chosen, alive, words sent.
+    col_ep: Vec<u32>,
+    col_slot: Vec<u32>,
+    col_act: Vec<u32>,
+    col_alive: Vec<bool>,
+    col_words: Vec<u32>,
+    recs: Vec<StepRec>,
+    rec_vars: Vec<Var>,
+    /// rewards[(e * T + t) * J + j]
+    rewards: Vec<f32>,
+    terminal: Vec<f32>,
+    done: Vec<bool>,
+}
+
+/// Step 3's buffers: one environment's actions and rewards.
+#[derive(Default)]
+struct EnvStep {
+    actions: Vec<usize>,
+    rewards: Vec<f32>,
+}
+
 /// A thread's workspace: its tape, environments and buffers, all reused across updates.
 pub struct Shard {
     pub tape: Tape,
     scratch: Scratch,
     pub envs: Vec<Box<dyn Env>>,
     rngs: Vec<SmallRng>,
-    offsets: Vec<u32>,
-    idx: Vec<u32>,
-    slots: Vec<u32>,
-    /// Per column, over all steps: episode, slot, action(s) chosen, alive.
-    col_ep: Vec<u32>,
-    col_slot: Vec<u32>,
-    col_act: Vec<u32>,
-    col_alive: Vec<bool>,
-    col_words: Vec<u32>,
-    alive_now: Vec<bool>,
-    groups: Vec<std::ops::Range<usize>>,
-    graph_now: CommGraph,
-    graph_prev: CommGraph,
-    prev_words: Vec<u32>,
-    actions: Vec<usize>,
-    /// rewards[(e * T + t) * J + j]
-    rewards: Vec<f32>,
-    step_rewards: Vec<f32>,
-    terminal: Vec<f32>,
-    targets: Vec<u32>,
-    weights: Vec<f32>,
-    targets_f: Vec<f32>,
-    wb: Vec<f32>,
-    recs: Vec<StepRec>,
-    rec_vars: Vec<Var>,
-    done: Vec<bool>,
-    togo: Vec<f32>,
-    bvals: Vec<f32>,
-    loss_nodes: Vec<Var>,
-    loss_ranges: Vec<(usize, usize)>,
-    seeds: Vec<Var>,
-    /// Truncated BPTT's passes: each chunk's range of `seeds` and the lowest node it reaches.
-    passes: Vec<(std::ops::Range<usize>, usize)>,
+    cols: StepColumns,
+    traj: Trajectory,
+    env_step: EnvStep,
+    loss: LossTerms,
+    passes: Passes,
     /// Forced actions (step, episode, slot, head-0 action) applied after sampling: "take the
     /// wheel". Sampling still draws as usual, so everything else in the episode stays the same
     /// as without the override up to that step.
@@ -169,36 +232,11 @@ impl Shard {
             scratch: Scratch::default(),
             envs,
             rngs: (0..n).map(|_| SmallRng::seed_from_u64(0)).collect(),
-            offsets: Vec::new(),
-            idx: Vec::new(),
-            slots: Vec::new(),
-            col_ep: Vec::new(),
-            col_slot: Vec::new(),
-            col_act: Vec::new(),
-            col_alive: Vec::new(),
-            col_words: Vec::new(),
-            alive_now: Vec::new(),
-            groups: Vec::new(),
-            graph_now: CommGraph::default(),
-            graph_prev: CommGraph::default(),
-            prev_words: Vec::new(),
-            actions: Vec::new(),
-            rewards: Vec::new(),
-            step_rewards: Vec::new(),
-            terminal: Vec::new(),
-            targets: Vec::new(),
-            weights: Vec::new(),
-            targets_f: Vec::new(),
-            wb: Vec::new(),
-            recs: Vec::new(),
-            rec_vars: Vec::new(),
-            done: Vec::new(),
-            togo: Vec::new(),
-            bvals: Vec::new(),
-            loss_nodes: Vec::new(),
-            loss_ranges: Vec::new(),
-            seeds: Vec::new(),
-            passes: Vec::new(),
+            cols: StepColumns::default(),
+            traj: Trajectory::default(),
+            env_step: EnvStep::default(),
+            loss: LossTerms::default(),
+            passes: Passes::default(),
             overrides: Vec::new(),
             share_pristine: true,
             shared: SharedColumns::default(),
@@ -210,17 +248,23 @@ impl Shard {
         let j = self.envs.first().map_or(0, |x| x.spec().n_slots);
         let tm = self.envs.first().map_or(0, |x| x.spec().max_steps);
         let base = (e * tm + t) * j;
-        &self.rewards[base..base + j]
+        &self.traj.rewards[base..base + j]
     }
 
     /// Terminal rewards of episode `e` in the last run.
     pub fn terminal(&self, e: usize) -> &[f32] {
         let j = self.envs.first().map_or(0, |x| x.spec().n_slots);
-        &self.terminal[e * j..(e + 1) * j]
+        &self.traj.terminal[e * j..(e + 1) * j]
     }
 
     /// Play this shard's episodes and, unless evaluating, backpropagate the loss into
     /// `self.tape`'s parameter gradients (which the caller zeroes).
+    ///
+    /// Appendix A's loop, one step of every episode at a time: (1) the step's columns and
+    /// observations, and who hears whom; the controller's forward pass (Eq. 1-3); (2) sample
+    /// the actions; (3) step the environments. After the last step: (4) the returns and the
+    /// REINFORCE loss with its baseline (Eq. 6); (5) backpropagate it, whole or in truncated
+    /// windows.
     pub fn run(
         &mut self,
         model: &Controller,
@@ -233,7 +277,138 @@ impl Shard {
             return ShardStats::default();
         }
         let spec = self.envs[0].spec().clone();
-        let (j_slots, t_max, n_heads) = (spec.n_slots, spec.max_steps, spec.action_heads.len());
+        let dims = Dims {
+            n_ep,
+            j_slots: spec.n_slots,
+            t_max: spec.max_steps,
+            n_heads: spec.action_heads.len(),
+        };
+        self.reset_episodes(plan);
+        let how = Layout::of(model, self.share_pristine);
+        self.shared.reset(n_ep, dims.j_slots);
+        self.traj.clear(dims);
+        self.cols.clear_run(dims);
+        self.env_step.actions.resize(dims.j_slots * dims.n_heads, 0);
+        self.env_step.rewards.resize(dims.j_slots, 0.0);
+        let mut stats = ShardStats {
+            episodes: n_ep,
+            ..Default::default()
+        };
+        let Shard {
+            tape,
+            scratch,
+            envs,
+            rngs,
+            cols,
+            traj,
+            env_step,
+            loss,
+            passes,
+            overrides,
+            shared,
+            ..
+        } = self;
+        let mut g = tape.graph(&model.params);
+        let mut carry = Carry::default();
+        for t in 0..dims.t_max {
+            // 1. Columns and observations, who hears whom, and the controller's forward pass.
+            let col_start = traj.col_ep.len();
+            cols.gather(envs, traj, shared, how, dims.j_slots);
+            let n_cols = cols.slots.len();
+            stats.agent_steps += cols.alive.iter().filter(|&&a| a).count() as u64;
+            stats.columns += n_cols as u64;
+            if !how.delayed {
+                cols.hear_now(envs, traj, col_start, how.range);
+            }
+            let mark = g.mark();
+            if how.share {
+                shared.carry_over(
+                    t,
+                    &mut g,
+                    &mut carry,
+                    &mut cols.graph_prev,
+                    &traj.col_ep[col_start..],
+                    &traj.col_slot[col_start..],
+                );
+            }
+            let out = forward(
+                model, &mut g, cols, carry, how, n_ep, scratch, rngs, traj, col_start,
+            );
+            // 2. Sample actions per column (the code samples, even at test time, notes 3.1).
+            let act_base = col_start * dims.n_heads;
+            sample_actions(&g, &out, cols, traj, rngs, plan, col_start, dims.n_heads);
+            apply_overrides(overrides, t, traj, col_start, n_cols, dims.n_heads);
+            let word_start = traj.col_words.len();
+            for w in &out.words {
+                traj.col_words.extend_from_slice(&w.words);
+            }
+            if how.delayed
+                && let Some(w) = out.words.last()
+            {
+                cols.prev_words.copy_from_slice(&w.words);
+            }
+            observer(StepView {
+                t,
+                col_ep: &traj.col_ep[col_start..],
+                col_slot: &traj.col_slot[col_start..],
+                alive: &cols.alive,
+                actions: &traj.col_act[act_base..],
+                graph: &g,
+                out: &out,
+                envs,
+                heard: if how.delayed {
+                    &cols.graph_prev
+                } else {
+                    &cols.graph_now
+                },
+            });
+            traj.record_step(&out, col_start, n_cols, word_start, mark);
+            carry = out.carry;
+            scratch.recycle(out);
+            // 3. Step the environments.
+            step_envs(envs, traj, &cols.groups, env_step, t, col_start, dims);
+            stats.steps += 1;
+            // The graph the recurrent modules hear next step: this step's activity, the
+            // positions after the update (notes 3.2, 4.1 step 5).
+            if how.delayed {
+                cols.hear_next(envs, traj, col_start, how.range);
+            }
+            if traj.done.iter().all(|&d| d) {
+                break;
+            }
+        }
+        let steps_run = traj.recs.len();
+        stats.episode_steps = (steps_run * n_ep) as u64;
+        episode_totals(envs, traj, dims, &mut stats);
+        if plan.method == Method::Supervised {
+            let lt = &mut *loss;
+            let rec = &traj.recs[0];
+            return supervised_loss(
+                &mut g,
+                envs,
+                rec,
+                &traj.rec_vars,
+                &mut lt.targets,
+                &mut lt.weights,
+                plan,
+                stats,
+            );
+        }
+        // 4. Returns and the REINFORCE loss (Eq. 6).
+        loss.build(&mut g, traj, plan, dims, &mut stats);
+        if plan.eval {
+            return stats;
+        }
+        for n in &loss.nodes {
+            stats.loss += g.value(*n)[(0, 0)] as f64;
+        }
+        // 5. Backpropagate.
+        backward(&mut g, model, plan, traj, loss, passes);
+        stats
+    }
+
+    /// Seed each episode's environment and action stream from the update's plan.
+    fn reset_episodes(&mut self, plan: &UpdatePlan) {
         let stream = if plan.eval {
             seeds::EVAL
         } else {
@@ -249,19 +424,11 @@ impl Shard {
                 ge,
             ));
         }
-        let all_slots = model.needs_all_slots();
-        let delayed = model.comm_is_delayed();
-        let range = model.spec.cfg.comm_range;
-        // Only where the columns are free to move: not the fully-connected baseline (fixed slot
-        // order) nor discrete words (carried per slot).
-        let share = self.share_pristine
-            && all_slots
-            && delayed
-            && matches!(
-                model.spec.cfg.kind,
-                crate::model::ModelKind::CommNet | crate::model::ModelKind::Independent
-            );
-        self.shared.reset(n_ep, j_slots);
+    }
+}
+
+impl Trajectory {
+    fn clear(&mut self, d: Dims) {
         for v in [
             &mut self.col_ep,
             &mut self.col_slot,
@@ -273,419 +440,275 @@ impl Shard {
         self.col_alive.clear();
         self.recs.clear();
         self.rewards.clear();
-        self.rewards.resize(n_ep * t_max * j_slots, 0.0);
+        self.rewards.resize(d.n_ep * d.t_max * d.j_slots, 0.0);
+        self.done.clear();
+        self.done.resize(d.n_ep, false);
+        self.rec_vars.clear();
+    }
+
+    /// Where this step's columns and the network's outputs for them are.
+    fn record_step(
+        &mut self,
+        out: &crate::model::StepOutput,
+        col_start: usize,
+        n_cols: usize,
+        word_start: usize,
+        mark: usize,
+    ) {
+        let lp_start = self.rec_vars.len();
+        self.rec_vars.extend_from_slice(&out.log_probs);
+        self.rec_vars.extend(out.words.iter().map(|w| w.log_probs));
+        self.recs.push(StepRec {
+            col_start,
+            col_end: col_start + n_cols,
+            lp_start,
+            n_heads: out.log_probs.len(),
+            n_words: out.words.len(),
+            baseline: out.baseline,
+            word_start,
+            mark,
+        });
+    }
+}
+
+impl StepColumns {
+    fn clear_run(&mut self, d: Dims) {
         self.graph_prev.clear();
-        for _ in 0..n_ep * j_slots {
+        for _ in 0..d.n_ep * d.j_slots {
             self.graph_prev.finish_receiver(true);
         }
         self.prev_words.clear();
-        self.prev_words.resize(n_ep * j_slots, 0);
-        self.step_rewards.resize(j_slots, 0.0);
-        self.actions.resize(j_slots * n_heads, 0);
-        let mut stats = ShardStats {
-            episodes: n_ep,
-            ..Default::default()
-        };
-        let mut g = self.tape.graph(&model.params);
-        let mut carry = Carry::default();
-        self.done.clear();
-        self.done.resize(n_ep, false);
-        self.rec_vars.clear();
-        for t in 0..t_max {
-            // 1. Columns and observations.
-            self.offsets.clear();
-            self.offsets.push(0);
-            self.idx.clear();
-            self.slots.clear();
-            self.alive_now.clear();
-            self.groups.clear();
-            let col_start = self.col_ep.len();
-            self.shared.begin_step();
-            for (e, env) in self.envs.iter().enumerate() {
-                let gstart = self.slots.len();
-                self.shared.begin_episode();
-                for j in 0..j_slots {
-                    let alive = !self.done[e] && env.active(j);
-                    if !alive && !all_slots {
-                        continue;
-                    }
-                    if share && !self.shared.admit(e, j, alive) {
-                        continue;
-                    }
-                    if alive {
-                        env.observe(j, &mut self.idx);
-                    }
-                    self.offsets.push(self.idx.len() as u32);
-                    self.slots.push(j as u32);
-                    self.alive_now.push(alive);
-                    self.col_ep.push(e as u32);
-                    self.col_slot.push(j as u32);
-                    self.col_alive.push(alive);
-                }
-                self.groups.push(gstart..self.slots.len());
-            }
-            let n_cols = self.slots.len();
-            stats.agent_steps += self.alive_now.iter().filter(|&&a| a).count() as u64;
-            stats.columns += n_cols as u64;
-            // 2. This step's communication graph: the alive agents of the same episode, within
-            // range when local (Chebyshev distance, notes 3.2). Recurrent modules hear last
-            // step's instead (built in 5.), renumbered here when the columns moved.
-            if !delayed {
-                let (col_ep, col_slot) = (&self.col_ep[col_start..], &self.col_slot[col_start..]);
-                build_graph(
-                    &mut self.graph_now,
-                    &self.groups,
-                    &self.alive_now,
-                    range,
-                    |c| self.envs[col_ep[c] as usize].position(col_slot[c] as usize),
-                );
-            }
-            let mark = g.mark();
-            if share {
-                self.shared.carry_over(
-                    t,
-                    &mut g,
-                    &mut carry,
-                    &mut self.graph_prev,
-                    &self.col_ep[col_start..],
-                    &self.col_slot[col_start..],
-                );
-            }
-            let graph = if delayed {
-                &self.graph_prev
-            } else {
-                &self.graph_now
-            };
-            let batch = StepBatch {
-                offsets: &self.offsets,
-                idx: &self.idx,
-                slots: &self.slots,
-                graph,
-                episodes: n_ep,
-            };
-            let col_ep = &self.col_ep[col_start..];
-            let rngs = &mut self.rngs;
-            let mut sample =
-                |c: usize, lp: &[f32]| sample_log_probs(&mut rngs[col_ep[c] as usize], lp) as u32;
-            let prev_words = if delayed && model.spec.cfg.kind == crate::model::ModelKind::Discrete
-            {
-                Some(&self.prev_words[..])
-            } else {
-                None
-            };
-            let out = model.step(
-                &mut g,
-                &batch,
-                carry,
-                prev_words,
-                &mut self.scratch,
-                &mut sample,
-            );
-            // 3. Sample actions per column (the code samples, even at test time, notes 3.1).
-            self.col_act
-                .resize(self.col_act.len() + n_cols * n_heads, 0);
-            let act_base = col_start * n_heads;
-            for (h, &lp) in out.log_probs.iter().enumerate() {
-                let m = g.value(lp);
-                let k = m.nrows();
-                for c in 0..n_cols {
-                    let e = self.col_ep[col_start + c] as usize;
-                    let col = &m.as_slice()[c * k..(c + 1) * k];
-                    // Dead slots draw nothing, so the episode's random stream does not depend
-                    // on which dead slots the step holds (an action there is never applied).
-                    let a = if !self.alive_now[c] {
-                        0
-                    } else if plan.greedy {
-                        argmax(col)
-                    } else {
-                        sample_log_probs(&mut self.rngs[e], col)
-                    };
-                    self.col_act[act_base + c * n_heads + h] = a as u32;
-                }
-            }
-            for &(ot, oe, os, oa) in &self.overrides {
-                if ot == t {
-                    for c in 0..n_cols {
-                        if self.col_ep[col_start + c] as usize == oe
-                            && self.col_slot[col_start + c] as usize == os
-                        {
-                            self.col_act[act_base + c * n_heads] = oa;
-                        }
-                    }
-                }
-            }
-            let word_start = self.col_words.len();
-            for w in &out.words {
-                self.col_words.extend_from_slice(&w.words);
-            }
-            if delayed && let Some(w) = out.words.last() {
-                self.prev_words.copy_from_slice(&w.words);
-            }
-            observer(StepView {
-                t,
-                col_ep: &self.col_ep[col_start..],
-                col_slot: &self.col_slot[col_start..],
-                alive: &self.alive_now,
-                actions: &self.col_act[act_base..],
-                graph: &g,
-                out: &out,
-                envs: &self.envs,
-                heard: if delayed {
-                    &self.graph_prev
-                } else {
-                    &self.graph_now
-                },
-            });
-            let lp_start = self.rec_vars.len();
-            self.rec_vars.extend_from_slice(&out.log_probs);
-            self.rec_vars.extend(out.words.iter().map(|w| w.log_probs));
-            self.recs.push(StepRec {
-                col_start,
-                col_end: col_start + n_cols,
-                lp_start,
-                n_heads: out.log_probs.len(),
-                n_words: out.words.len(),
-                baseline: out.baseline,
-                word_start,
-                mark,
-            });
-            carry = out.carry;
-            self.scratch.recycle(out);
-            // 4. Step the environments.
-            let mut c = 0;
-            for (e, env) in self.envs.iter_mut().enumerate() {
-                if self.done[e] {
-                    c += self.groups[e].len();
+        self.prev_words.resize(d.n_ep * d.j_slots, 0);
+    }
+
+    /// Step 1: a column per alive agent (per slot for recurrent modules, untouched slots
+    /// sharing one when `share`), its observation appended to the embedding bag; the columns
+    /// are recorded in `traj`.
+    fn gather(
+        &mut self,
+        envs: &[Box<dyn Env>],
+        traj: &mut Trajectory,
+        shared: &mut SharedColumns,
+        how: Layout,
+        j_slots: usize,
+    ) {
+        self.offsets.clear();
+        self.offsets.push(0);
+        self.idx.clear();
+        self.slots.clear();
+        self.alive.clear();
+        self.groups.clear();
+        shared.begin_step();
+        for (e, env) in envs.iter().enumerate() {
+            let gstart = self.slots.len();
+            shared.begin_episode();
+            for j in 0..j_slots {
+                let alive = !traj.done[e] && env.active(j);
+                if !alive && !how.all_slots {
                     continue;
                 }
-                self.actions.iter_mut().for_each(|a| *a = 0);
-                for _ in self.groups[e].clone() {
-                    let j = self.col_slot[col_start + c] as usize;
-                    for h in 0..n_heads {
-                        self.actions[j * n_heads + h] =
-                            self.col_act[act_base + c * n_heads + h] as usize;
-                    }
-                    c += 1;
+                if how.share && !shared.admit(e, j, alive) {
+                    continue;
                 }
-                self.step_rewards.iter_mut().for_each(|r| *r = 0.0);
-                let finished = env.step(&self.actions, &mut self.step_rewards);
-                let base = (e * t_max + t) * j_slots;
-                self.rewards[base..base + j_slots].copy_from_slice(&self.step_rewards);
-                if finished {
-                    self.done[e] = true;
-                }
-            }
-            stats.steps += 1;
-            // 5. The graph the recurrent modules hear next step: this step's activity, the
-            // positions after the update (notes 3.2, 4.1 step 5).
-            if delayed {
-                let (col_ep, col_slot) = (&self.col_ep[col_start..], &self.col_slot[col_start..]);
-                build_graph(
-                    &mut self.graph_prev,
-                    &self.groups,
-                    &self.alive_now,
-                    range,
-                    |c| self.envs[col_ep[c] as usize].position(col_slot[c] as usize),
-                );
-            }
-            if self.done.iter().all(|&d| d) {
-                break;
-            }
-        }
-        let steps_run = self.recs.len();
-        stats.episode_steps = (steps_run * n_ep) as u64;
-        // Terminal rewards, successes and scores.
-        self.terminal.resize(n_ep * j_slots, 0.0);
-        for (e, env) in self.envs.iter().enumerate() {
-            env.terminal_rewards(&mut self.terminal[e * j_slots..(e + 1) * j_slots]);
-            stats.successes += env.success() as usize;
-            stats.score += env.score();
-            stats.paper_score += env.paper_score();
-            let total: f32 = self.rewards[e * t_max * j_slots..(e + 1) * t_max * j_slots]
-                .iter()
-                .sum::<f32>()
-                + self.terminal[e * j_slots..(e + 1) * j_slots]
-                    .iter()
-                    .sum::<f32>();
-            stats.reward += total as f64;
-        }
-        if plan.method == Method::Supervised {
-            return supervised_loss(
-                &mut g,
-                &self.envs,
-                &self.recs[0],
-                &self.rec_vars,
-                &mut self.targets,
-                &mut self.weights,
-                plan,
-                stats,
-            );
-        }
-        // Returns: R_t(e, j) = team reward-to-go from t, averaged over the N_max slots (code) or
-        // summed (paper), times the agent's activity at t (notes 4.2).
-        let norm = match plan.loss_scale {
-            LossScale::PerEpisode => plan.total_episodes as f32,
-            LossScale::Sum => 1.0,
-        };
-        self.togo.clear();
-        for e in 0..n_ep {
-            self.togo
-                .push(self.terminal[e * j_slots..(e + 1) * j_slots].iter().sum());
-        }
-        let team_scale = match plan.returns {
-            ReturnMode::SlotMean => 1.0 / j_slots as f32,
-            ReturnMode::TeamSum => 1.0,
-        };
-        self.loss_nodes.clear();
-        self.loss_ranges.clear();
-        self.loss_ranges.resize(steps_run, (0, 0));
-        for t in (0..steps_run).rev() {
-            for e in 0..n_ep {
-                let base = (e * t_max + t) * j_slots;
-                self.togo[e] += self.rewards[base..base + j_slots].iter().sum::<f32>();
-            }
-            let rec = &self.recs[t];
-            let n_cols = rec.col_end - rec.col_start;
-            self.bvals.clear();
-            self.bvals
-                .extend_from_slice(g.value(rec.baseline).as_slice());
-            self.weights.clear();
-            self.targets_f.clear();
-            self.wb.clear();
-            for c in 0..n_cols {
-                let col = rec.col_start + c;
-                let alive = self.col_alive[col];
-                let e = self.col_ep[col] as usize;
-                let r = self.togo[e] * team_scale;
-                let b = match plan.baseline {
-                    BaselineConfig::Learned => self.bvals[c],
-                    BaselineConfig::MovingAverage { .. } => plan.ma_baseline,
-                };
                 if alive {
-                    stats.baseline_sq += ((r - b) as f64).powi(2);
-                    stats.return_sum += r as f64;
-                    stats.return_count += 1;
+                    env.observe(j, &mut self.idx);
                 }
-                let m = if alive { 1.0 } else { 0.0 };
-                // d loss / d log pi(a) = (b - R) / norm: REINFORCE with b held constant.
-                self.weights.push(m * (b - r) / norm);
-                self.targets_f.push(r);
-                self.wb.push(m * plan.alpha / norm);
+                self.offsets.push(self.idx.len() as u32);
+                self.slots.push(j as u32);
+                self.alive.push(alive);
+                traj.col_ep.push(e as u32);
+                traj.col_slot.push(j as u32);
+                traj.col_alive.push(alive);
             }
-            if plan.eval {
-                continue;
-            }
-            let n_heads = rec.n_heads;
-            let start_nodes = self.loss_nodes.len();
-            for h in 0..rec.n_heads {
-                let lp = self.rec_vars[rec.lp_start + h];
-                self.targets.clear();
-                self.targets
-                    .extend((0..n_cols).map(|c| self.col_act[(rec.col_start + c) * n_heads + h]));
-                let chosen = g.gather(lp, &self.targets);
-                self.loss_nodes.push(g.weighted_sum(chosen, &self.weights));
-            }
-            for k in 0..rec.n_words {
-                let wlp = self.rec_vars[rec.lp_start + rec.n_heads + k];
-                let s = rec.word_start + k * n_cols;
-                let chosen = g.gather(wlp, &self.col_words[s..s + n_cols]);
-                self.loss_nodes.push(g.weighted_sum(chosen, &self.weights));
-            }
-            if plan.baseline == BaselineConfig::Learned {
-                self.loss_nodes
-                    .push(g.sq_err(rec.baseline, &self.targets_f, &self.wb));
-            }
-            self.loss_ranges[t] = (start_nodes, self.loss_nodes.len());
+            self.groups.push(gstart..self.slots.len());
         }
-        if plan.eval {
-            return stats;
-        }
-        for n in &self.loss_nodes {
-            stats.loss += g.value(*n)[(0, 0)] as f64;
-        }
-        match plan.bptt {
-            Bptt::Truncated { window, chunk } if model.comm_is_delayed() && chunk > 0 => {
-                // Chunks of `chunk` steps from the end; each chunk's losses flow back through at
-                // most `window` steps before its end (notes 4.3).
-                // The windows overlap, so each parameter product is formed once from the summed
-                // gradients of all windows instead of once per window (exact by linearity).
-                // All chunks' passes run in one sweep down the tape (`backward_passes`), the
-                // same as one pass after another, latest chunk first.
-                g.set_defer_param_grads(true);
-                self.seeds.clear();
-                self.passes.clear();
-                let mut end = steps_run;
-                while end > 0 {
-                    let start = end.saturating_sub(chunk);
-                    let first = self.seeds.len();
-                    for t in start..end {
-                        let (a, b) = self.loss_ranges[t];
-                        self.seeds.extend_from_slice(&self.loss_nodes[a..b]);
-                    }
-                    let lowest = self.recs[window_floor(end, window)].mark;
-                    self.passes.push((first..self.seeds.len(), lowest));
-                    end = start;
-                }
-                g.backward_passes(&self.seeds, &self.passes);
-                g.flush_param_grads();
-                g.set_defer_param_grads(false);
-            }
-            _ => g.backward_from(&self.loss_nodes, 0),
-        }
-        stats
     }
-}
 
-/// The first step (0-based) a truncated-BPTT pass visits for the chunk of losses ending before
-/// step `end` (0-based, exclusive): the code's loop runs from the chunk's last step `end - 1`
-/// down to `window` steps before it (`t_end = t_game - unroll` in `train.lua`, notes 4.3: "40
-/// down to 30"), `window + 1` steps in all, so the chunk's losses get `window - chunk + 1` to
-/// `window` steps of history.
-fn window_floor(end: usize, window: usize) -> usize {
-    end.saturating_sub(window + 1)
-}
+    /// This step's communication graph: the alive agents of the same episode, within range
+    /// when local (Chebyshev distance, notes 3.2). Recurrent modules hear last step's instead
+    /// ([`Self::hear_next`]), renumbered by `SharedColumns::carry_over` when the columns moved.
+    fn hear_now(
+        &mut self,
+        envs: &[Box<dyn Env>],
+        traj: &Trajectory,
+        col_start: usize,
+        range: Option<u32>,
+    ) {
+        let (col_ep, col_slot) = (&traj.col_ep[col_start..], &traj.col_slot[col_start..]);
+        build_graph(&mut self.graph_now, &self.groups, &self.alive, range, |c| {
+            envs[col_ep[c] as usize].position(col_slot[c] as usize)
+        });
+    }
 
-/// Cross-entropy against the task's targets (levers: ranks), averaged over every agent of the
-/// update (ClassNLL, notes 4.7).
-#[allow(clippy::too_many_arguments)]
-fn supervised_loss(
-    g: &mut crate::nn::Graph<'_>,
-    envs: &[Box<dyn Env>],
-    rec: &StepRec,
-    rec_vars: &[Var],
-    targets: &mut Vec<u32>,
-    weights: &mut Vec<f32>,
-    plan: &UpdatePlan,
-    mut stats: ShardStats,
-) -> ShardStats {
-    let n_cols = rec.col_end - rec.col_start;
-    let j_slots = envs[0].spec().n_slots;
-    targets.clear();
-    let mut t = Vec::new();
-    for env in envs {
-        assert!(
-            env.supervised_targets(&mut t),
-            "this task has no supervised targets"
+    /// The graph a recurrent module hears at the next step, from this step's columns and the
+    /// positions after the environments moved.
+    fn hear_next(
+        &mut self,
+        envs: &[Box<dyn Env>],
+        traj: &Trajectory,
+        col_start: usize,
+        range: Option<u32>,
+    ) {
+        let (col_ep, col_slot) = (&traj.col_ep[col_start..], &traj.col_slot[col_start..]);
+        build_graph(
+            &mut self.graph_prev,
+            &self.groups,
+            &self.alive,
+            range,
+            |c| envs[col_ep[c] as usize].position(col_slot[c] as usize),
         );
-        targets.extend_from_slice(&t);
     }
-    assert_eq!(
-        targets.len(),
-        n_cols,
-        "supervised training needs every slot alive"
-    );
-    let total_agents = (plan.total_episodes * j_slots) as f32;
-    let chosen = g.gather(rec_vars[rec.lp_start], targets);
-    stats.xent = -g.value(chosen).iter().map(|&v| v as f64).sum::<f64>();
-    if plan.eval {
-        return stats;
+}
+
+/// The controller's forward pass over this step's columns (Eq. 1-3), hearing this step's graph
+/// or, for recurrent modules, last step's. Discrete words are sampled inside, from each
+/// column's episode's stream.
+#[allow(clippy::too_many_arguments)]
+fn forward(
+    model: &Controller,
+    g: &mut crate::nn::Graph<'_>,
+    cols: &StepColumns,
+    carry: Carry,
+    how: Layout,
+    n_ep: usize,
+    scratch: &mut Scratch,
+    rngs: &mut [SmallRng],
+    traj: &Trajectory,
+    col_start: usize,
+) -> crate::model::StepOutput {
+    let graph = if how.delayed {
+        &cols.graph_prev
+    } else {
+        &cols.graph_now
+    };
+    let batch = StepBatch {
+        offsets: &cols.offsets,
+        idx: &cols.idx,
+        slots: &cols.slots,
+        graph,
+        episodes: n_ep,
+    };
+    let col_ep = &traj.col_ep[col_start..];
+    let mut sample =
+        |c: usize, lp: &[f32]| sample_log_probs(&mut rngs[col_ep[c] as usize], lp) as u32;
+    let prev_words = how.discrete.then_some(&cols.prev_words[..]);
+    model.step(g, &batch, carry, prev_words, scratch, &mut sample)
+}
+
+/// Step 2: each alive column's action per head, drawn from its log-probabilities with its
+/// episode's stream (or the most probable one when greedy), appended to `traj.col_act`.
+#[allow(clippy::too_many_arguments)]
+fn sample_actions(
+    g: &crate::nn::Graph<'_>,
+    out: &crate::model::StepOutput,
+    cols: &StepColumns,
+    traj: &mut Trajectory,
+    rngs: &mut [SmallRng],
+    plan: &UpdatePlan,
+    col_start: usize,
+    n_heads: usize,
+) {
+    let n_cols = cols.slots.len();
+    traj.col_act
+        .resize(traj.col_act.len() + n_cols * n_heads, 0);
+    let act_base = col_start * n_heads;
+    for (h, &lp) in out.log_probs.iter().enumerate() {
+        let m = g.value(lp);
+        let k = m.nrows();
+        for c in 0..n_cols {
+            let e = traj.col_ep[col_start + c] as usize;
+            let col = &m.as_slice()[c * k..(c + 1) * k];
+            // Dead slots draw nothing, so the episode's random stream does not depend on which
+            // dead slots the step holds (an action there is never applied).
+            let a = if !cols.alive[c] {
+                0
+            } else if plan.greedy {
+                argmax(col)
+            } else {
+                sample_log_probs(&mut rngs[e], col)
+            };
+            traj.col_act[act_base + c * n_heads + h] = a as u32;
+        }
     }
-    weights.clear();
-    weights.resize(n_cols, -1.0 / total_agents);
-    let loss = g.weighted_sum(chosen, weights);
-    stats.loss = g.value(loss)[(0, 0)] as f64;
-    g.backward(loss);
-    stats
+}
+
+/// The forced actions of step `t` ([`Shard::overrides`]) replace the sampled head-0 actions.
+fn apply_overrides(
+    overrides: &[(usize, usize, usize, u32)],
+    t: usize,
+    traj: &mut Trajectory,
+    col_start: usize,
+    n_cols: usize,
+    n_heads: usize,
+) {
+    let act_base = col_start * n_heads;
+    for &(ot, oe, os, oa) in overrides {
+        if ot == t {
+            for c in 0..n_cols {
+                if traj.col_ep[col_start + c] as usize == oe
+                    && traj.col_slot[col_start + c] as usize == os
+                {
+                    traj.col_act[act_base + c * n_heads] = oa;
+                }
+            }
+        }
+    }
+}
+
+/// Step 3: every running episode's environment takes its columns' actions (slots without a
+/// column do nothing) and reports each slot's reward.
+fn step_envs(
+    envs: &mut [Box<dyn Env>],
+    traj: &mut Trajectory,
+    groups: &[std::ops::Range<usize>],
+    buf: &mut EnvStep,
+    t: usize,
+    col_start: usize,
+    d: Dims,
+) {
+    let act_base = col_start * d.n_heads;
+    let mut c = 0;
+    for (e, env) in envs.iter_mut().enumerate() {
+        if traj.done[e] {
+            c += groups[e].len();
+            continue;
+        }
+        buf.actions.iter_mut().for_each(|a| *a = 0);
+        for _ in groups[e].clone() {
+            let j = traj.col_slot[col_start + c] as usize;
+            for h in 0..d.n_heads {
+                buf.actions[j * d.n_heads + h] =
+                    traj.col_act[act_base + c * d.n_heads + h] as usize;
+            }
+            c += 1;
+        }
+        buf.rewards.iter_mut().for_each(|r| *r = 0.0);
+        let finished = env.step(&buf.actions, &mut buf.rewards);
+        let base = (e * d.t_max + t) * d.j_slots;
+        traj.rewards[base..base + d.j_slots].copy_from_slice(&buf.rewards);
+        if finished {
+            traj.done[e] = true;
+        }
+    }
+}
+
+/// Terminal rewards, successes, scores and each episode's total reward.
+fn episode_totals(envs: &[Box<dyn Env>], traj: &mut Trajectory, d: Dims, stats: &mut ShardStats) {
+    let j_slots = d.j_slots;
+    traj.terminal.resize(d.n_ep * j_slots, 0.0);
+    for (e, env) in envs.iter().enumerate() {
+        env.terminal_rewards(&mut traj.terminal[e * j_slots..(e + 1) * j_slots]);
+        stats.successes += env.success() as usize;
+        stats.score += env.score();
+        stats.paper_score += env.paper_score();
+        let total: f32 = traj.rewards[e * d.t_max * j_slots..(e + 1) * d.t_max * j_slots]
+            .iter()
+            .sum::<f32>()
+            + traj.terminal[e * j_slots..(e + 1) * j_slots]
+                .iter()
+                .sum::<f32>();
+        stats.reward += total as f64;
+    }
 }
 
 /// What an observer (recorder, live view) sees at each step, before the environments move.
@@ -764,32 +787,4 @@ pub fn sample_log_probs(rng: &mut SmallRng, lp: &[f32]) -> usize {
         }
     }
     lp.len() - 1
-}
-
-#[cfg(test)]
-mod tests {
-    use super::window_floor;
-
-    /// Notes 4.3 with `--unroll 10 --unroll_freq 4` over 40 steps: the chunk of steps 37-40
-    /// (1-based) is backpropagated from 40 down to 30, so its losses see 7 to 10 earlier
-    /// steps; the first chunk stops at step 1.
-    #[test]
-    fn truncated_windows_reach_back_as_far_as_the_code() {
-        // 0-based: the chunk 36..40 starts its pass at step 39 and stops at step 29.
-        assert_eq!(window_floor(40, 10), 29);
-        let (window, chunk) = (10, 4);
-        let mut end = 40usize;
-        let mut history = Vec::new();
-        while end > 0 {
-            let start = end.saturating_sub(chunk);
-            let floor = window_floor(end, window);
-            history.extend((start..end).map(|t| t - floor));
-            end = start;
-        }
-        assert_eq!(window_floor(4, 10), 0);
-        // Full chunks away from the start get 7..=10 steps of history, as the notes say.
-        let full: Vec<usize> = history[..28].to_vec();
-        assert_eq!(*full.iter().min().unwrap(), 7);
-        assert_eq!(*full.iter().max().unwrap(), 10);
-    }
 }
