@@ -1,4 +1,4 @@
-//! Batched rollouts and the REINFORCE loss (Appendix A, Eq. 6; notes 4.1-4.3).
+//! Batched rollouts and the REINFORCE loss (Appendix A, Eq. 6; original-code §5.1-§5.3).
 //!
 //! A [`Shard`] plays its share of the update's episodes in lockstep: at every step the
 //! controller is evaluated once over the agents of all its episodes (only the alive ones for a
@@ -8,7 +8,7 @@
 //!
 //! **Pristine slots share a column.** A recurrent slot that has never held a car sees no input,
 //! sends and hears nothing and has no loss, yet its state keeps evolving from the initial value
-//! (notes 3.2, point 5), and a car arriving in it inherits that state. That trajectory is the
+//! (original-code §4.3), and a car arriving in it inherits that state. That trajectory is the
 //! same for every such slot, so by default ([`Shard::share_pristine`]) a step holds the alive and
 //! once-used slots of each episode plus one representative of its untouched ones, and the state
 //! is carried between steps with [`Graph::gather_cols`](crate::nn::Graph::gather_cols)
@@ -49,7 +49,7 @@ pub struct UpdatePlan {
     /// Seeds from the evaluation stream instead of the training one; no backward pass.
     pub eval: bool,
     /// Take each head's most probable action instead of sampling (evaluation only; the code
-    /// samples even at test time, notes 3.1).
+    /// samples even at test time, original-code §4.1).
     pub greedy: bool,
 }
 
@@ -334,7 +334,7 @@ impl Shard {
             let out = forward(
                 model, &mut g, cols, carry, how, n_ep, scratch, rngs, traj, col_start,
             );
-            // 2. Sample actions per column (the code samples, even at test time, notes 3.1).
+            // 2. Sample actions per column (the code samples, even at test time, original-code §4.1).
             let act_base = col_start * dims.n_heads;
             sample_actions(&g, &out, cols, traj, rngs, plan, col_start, dims.n_heads);
             apply_overrides(overrides, t, traj, col_start, n_cols, dims.n_heads);
@@ -369,7 +369,7 @@ impl Shard {
             step_envs(envs, traj, &cols.groups, env_step, t, col_start, dims);
             stats.steps += 1;
             // The graph the recurrent modules hear next step: this step's activity, the
-            // positions after the update (notes 3.2, 4.1 step 5).
+            // positions after the update (original-code §4.2, §5.1 step 5).
             if how.delayed {
                 cols.hear_next(envs, traj, col_start, how.range);
             }
@@ -525,7 +525,7 @@ impl StepColumns {
     }
 
     /// This step's communication graph: the alive agents of the same episode, within range
-    /// when local (Chebyshev distance, notes 3.2). Recurrent modules hear last step's instead
+    /// when local (Chebyshev distance, original-code §4.2). Recurrent modules hear last step's instead
     /// ([`Self::hear_next`]), renumbered by `SharedColumns::carry_over` when the columns moved.
     fn hear_now(
         &mut self,

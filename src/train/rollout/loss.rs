@@ -1,5 +1,5 @@
 //! Steps 4 and 5 of a rollout (Appendix A, Eq. 6): the returns, the REINFORCE loss with its
-//! baseline, and its backpropagation, whole or in truncated windows (notes 4.3); and the
+//! baseline, and its backpropagation, whole or in truncated windows (original-code §5.3); and the
 //! supervised loss of the lever task.
 
 use super::{Dims, ShardStats, StepRec, Trajectory, UpdatePlan};
@@ -33,7 +33,7 @@ pub(super) struct Passes {
 impl LossTerms {
     /// Step 4, Eq. 6 from the last step back: the return R_t(e, j) = the team's reward-to-go
     /// from t, averaged over the N_max slots (code) or summed (paper), times the agent's
-    /// activity at t (notes 4.2); then per step the REINFORCE terms `(b - R) log pi(a)` of
+    /// activity at t (original-code §5.2); then per step the REINFORCE terms `(b - R) log pi(a)` of
     /// every head and word, with b held constant, and the baseline's `alpha (R - b)^2`.
     /// Evaluation forms the returns' statistics only.
     pub(super) fn build(
@@ -152,7 +152,7 @@ impl LossTerms {
 
 /// Step 5: backpropagate the loss, through the whole episode, or for recurrent modules under
 /// truncated BPTT in chunks of `chunk` steps from the end, each chunk's losses flowing back
-/// through at most `window` steps before its end (notes 4.3).
+/// through at most `window` steps before its end (original-code §5.3).
 pub(super) fn backward(
     g: &mut crate::nn::Graph<'_>,
     model: &Controller,
@@ -192,7 +192,7 @@ pub(super) fn backward(
 
 /// The first step (0-based) a truncated-BPTT pass visits for the chunk of losses ending before
 /// step `end` (0-based, exclusive): the code's loop runs from the chunk's last step `end - 1`
-/// down to `window` steps before it (`t_end = t_game - unroll` in `train.lua`, notes 4.3: "40
+/// down to `window` steps before it (`t_end = t_game - unroll` in `train.lua`, original-code §5.3: "40
 /// down to 30"), `window + 1` steps in all, so the chunk's losses get `window - chunk + 1` to
 /// `window` steps of history.
 fn window_floor(end: usize, window: usize) -> usize {
@@ -200,7 +200,7 @@ fn window_floor(end: usize, window: usize) -> usize {
 }
 
 /// Cross-entropy against the task's targets (levers: ranks), averaged over every agent of the
-/// update (ClassNLL, notes 4.7).
+/// update (ClassNLL, original-code §5.7).
 #[allow(clippy::too_many_arguments)]
 pub(super) fn supervised_loss(
     g: &mut crate::nn::Graph<'_>,
@@ -263,7 +263,7 @@ mod tests {
             end = start;
         }
         assert_eq!(window_floor(4, 10), 0);
-        // Full chunks away from the start get 7..=10 steps of history, as the notes say.
+        // Full chunks away from the start get 7..=10 steps of history, as the code does (original-code §5.3).
         let full: Vec<usize> = history[..28].to_vec();
         assert_eq!(*full.iter().min().unwrap(), 7);
         assert_eq!(*full.iter().max().unwrap(), 10);
