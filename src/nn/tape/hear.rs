@@ -419,7 +419,7 @@ fn clique_sums(d: usize, offs: &[u32], snd: &[u32], wts: Option<&[f32]>, x: &[f3
 }
 
 wide_fn! {
-    /// [`clique_sums`]' loop, 16 lanes wide on AVX-512, 8 on AVX2.
+    /// [`clique_sums`]' loop, 8 lanes wide on AVX2.
     fn clique_sums_into(
         d: usize,
         offs: &[u32],

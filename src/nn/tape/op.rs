@@ -183,8 +183,8 @@ pub(super) struct Node {
 }
 
 wide_fn! {
-    /// [`backward_op`] with wide (AVX-512 and AVX2) builds, so its elementwise loops (activation
-    /// derivatives, the embedding-bag scatter, the communication mean) run 16 or 8 lanes wide;
+    /// [`backward_op`] with a wide (AVX2) build, so its elementwise loops (activation
+    /// derivatives, the embedding-bag scatter, the communication mean) run 8 lanes wide;
     /// same operations in the same order, so bit-identical results. Every family's backward is
     /// `#[inline(always)]` for this.
     pub(super) fn backward_op_fast(g: &mut Mat, sink: &mut Sink<'_>, tmp: &mut Vec<f32>) {
