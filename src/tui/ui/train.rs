@@ -99,8 +99,14 @@ pub fn render(app: &App, f: &mut Frame, area: Rect) {
     let gw = live.and_then(|(_, e)| e.frames.first()).map_or(30, |fr| {
         fr.grid.first().map_or(30, |r| r.chars().count()) as u16 + 2
     });
-    let [left, right] =
-        Layout::horizontal([Constraint::Length(gw.clamp(30, 60)), Constraint::Min(30)]).areas(main);
+    // The grid takes its own width (combat's 15 x 15 map is 77 columns), leaving the charts at
+    // least 30 where the terminal is wide enough.
+    let widest = main.width.saturating_sub(30).max(60);
+    let [left, right] = Layout::horizontal([
+        Constraint::Length(gw.clamp(30, widest)),
+        Constraint::Min(30),
+    ])
+    .areas(main);
     match live {
         Some((scene, ep)) if !ep.frames.is_empty() => {
             let k = app.anim_frame.min(ep.frames.len() - 1);
