@@ -294,6 +294,12 @@ fn a_seed_fixes_the_run_for_any_thread_count_and_a_resume_is_exact() {
         .expect("train");
     assert_eq!(out, TrainOutcome::Stopped);
     let id = c.run.id().to_string();
+    // One writer per run: while `c` holds the run, a second training session is refused.
+    let e = BabiSession::resume(runs.path(), &id, None, 1)
+        .err()
+        .expect("a second writer is refused")
+        .to_string();
+    assert!(e.contains("being trained"), "{e}");
     drop(c);
     let mut c = BabiSession::resume(runs.path(), &id, None, 1).expect("resume");
     assert_eq!(c.trainer.state.epoch, 1);

@@ -8,7 +8,7 @@
 use super::{SessionError, TrainOutcome};
 use crate::babi::BabiDataConfig;
 use crate::nn::Mat;
-use crate::runs::{NamedTensorRef, RunDir, RunState, RunStatus};
+use crate::runs::{NamedTensorRef, RunDir, RunLock, RunState, RunStatus};
 use crate::train::babi::{BabiConfig, BabiMetrics, BabiState, BabiTrainer, Split, Tally};
 use crate::train::{ExperimentConfig, TaskConfig};
 use serde::Serialize;
@@ -19,6 +19,9 @@ use std::sync::atomic::AtomicBool;
 pub struct BabiSession {
     pub run: RunDir,
     pub trainer: BabiTrainer,
+    /// The run's writer lock, held by a training session (one writer per run) and released on
+    /// drop; `None` for a session opened to evaluate.
+    lock: Option<RunLock>,
 }
 
 /// A run's test errors, per task (the best-validation parameters).
@@ -70,8 +73,9 @@ impl BabiSession {
         let trainer = trainer(with_dir(cfg, dir), threads)?;
         let run =
             RunDir::create_unique(base, &format!("{}-s{}", trainer.cfg.name, trainer.cfg.seed))?;
+        let lock = Some(RunLock::acquire(&run)?);
         run.write_config(&trainer.cfg)?;
-        let s = Self { run, trainer };
+        let s = Self { run, trainer, lock };
         s.set_status(RunState::Running, None)?;
         Ok(s)
     }
@@ -83,7 +87,8 @@ impl BabiSession {
         dir: Option<&Path>,
         threads: usize,
     ) -> Result<Self, SessionError> {
-        let s = Self::load(base, name_or_path, dir, threads, false)?;
+        let mut s = Self::load(base, name_or_path, dir, threads, false)?;
+        s.lock = Some(RunLock::acquire(&s.run)?);
         let kept = s.trainer.state.epoch;
         if s.run.read_metrics::<serde_json::Value>()?.len() > kept {
             s.run.truncate_metrics(kept)?;
@@ -139,7 +144,11 @@ impl BabiSession {
         } else if need_checkpoint {
             return Err(SessionError::NoCheckpoint(run.id().to_string()));
         }
-        Ok(Self { run, trainer })
+        Ok(Self {
+            run,
+            trainer,
+            lock: None,
+        })
     }
 
     pub fn save_checkpoint(&self) -> Result<(), SessionError> {
