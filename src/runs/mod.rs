@@ -29,6 +29,8 @@ pub mod lock;
 pub mod metrics;
 pub mod run_dir;
 pub mod status;
+#[cfg(test)]
+mod test_support;
 mod versioned;
 
 /// The on-disk format version written by this build, for checkpoint

@@ -362,30 +362,7 @@ mod tests {
         }
     }
 
-    #[derive(Serialize, Deserialize, Debug, PartialEq, Clone)]
-    struct Metric {
-        epoch: usize,
-        reward: f64,
-    }
-
-    fn metric(epoch: usize) -> Metric {
-        Metric {
-            epoch,
-            reward: epoch as f64 * -0.5,
-        }
-    }
-
-    fn new_run() -> (tempfile::TempDir, RunDir) {
-        let base = tempfile::tempdir().unwrap();
-        let run = RunDir::create(base.path(), "run").unwrap();
-        (base, run)
-    }
-
-    fn msg_names(err: &RunError, file: &str) -> String {
-        let msg = err.to_string();
-        assert!(msg.contains(file), "message does not name {file}: {msg}");
-        msg
-    }
+    use crate::runs::test_support::{Metric, metric, msg_names, new_run};
 
     #[test]
     fn create_makes_base_and_run_dir() {
