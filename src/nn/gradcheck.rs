@@ -28,7 +28,7 @@ fn reduce(g: &mut Graph, out: Var) -> Var {
     g.weighted_sum(out, &w)
 }
 
-fn check(name: &str, mut params: Params, build: impl Fn(&mut Graph) -> Var) {
+pub(in crate::nn) fn check(name: &str, mut params: Params, build: impl Fn(&mut Graph) -> Var) {
     let mut tape = Tape::new();
     let analytic: Vec<Mat> = {
         let mut g = tape.graph(&params);
@@ -67,7 +67,7 @@ fn check(name: &str, mut params: Params, build: impl Fn(&mut Graph) -> Var) {
     assert!(worst.is_finite());
 }
 
-fn rand_params(shapes: &[(&str, usize, usize)], seed: u64) -> Params {
+pub(in crate::nn) fn rand_params(shapes: &[(&str, usize, usize)], seed: u64) -> Params {
     let mut rng = SmallRng::seed_from_u64(seed);
     let mut p = Params::new();
     for &(n, r, c) in shapes {

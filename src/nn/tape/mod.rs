@@ -19,10 +19,12 @@
 //! reads and writes (`sink`), the gradient buffer pool (`pool`); then one file per op family,
 //! each op's forward next to its backward: `dense` (linear layers, embedding bags, biases),
 //! `elementwise`, `layout` (concatenation, slices, reshapes, column gathers), `comm` (the
-//! communication graph and its mean), `hear` (the LSTM's fused communication product), `lstm`
+//! communication graph and its mean), `hear` (the LSTM's fused communication product), `attention` (targeted communication's
+//! softmax read), `lstm`
 //! (the cell) and `losses` (log-softmax, gathers and the scalar losses). Adding an op means a
 //! variant in `op` and its forward and backward in its family's file.
 
+mod attention;
 mod backward;
 mod comm;
 mod dense;

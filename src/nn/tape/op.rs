@@ -1,9 +1,10 @@
 //! The record of a forward pass: one [`Op`] per node, and the backward's dispatch of a node to
 //! its op family's backward.
 
+use super::attention::AttendOp;
 use super::hear::HearOp;
 use super::sink::Sink;
-use super::{Span, Var, comm, dense, elementwise, hear, layout, losses, lstm};
+use super::{Span, Var, attention, comm, dense, elementwise, hear, layout, losses, lstm};
 use crate::nn::kernel::wide_fn;
 use crate::nn::params::ParamId;
 use crate::nn::tensor::Mat;
@@ -58,6 +59,11 @@ pub(super) enum Op {
     ///
     /// [`Graph::hear_linear`]: super::Graph::hear_linear
     HearLinear(HearOp),
+    /// Targeted communication ([`Graph::attend`]): each receiver's softmax-weighted read of
+    /// its own and its senders' values.
+    ///
+    /// [`Graph::attend`]: super::Graph::attend
+    Attend(AttendOp),
     LstmGates(Var),
     /// tanh(c) of the cell node right after it, written by the forward sweep for the
     /// backward's use (it is read 2-3 times per step under truncated BPTT, original-code §5.3, instead
@@ -129,6 +135,7 @@ impl Op {
                 f(x);
                 f(b);
             }
+            Op::Attend(AttendOp { q, k, v, .. }) => [q, k, v].into_iter().for_each(f),
             Op::Add(a, b) | Op::Mul(a, b) => {
                 f(a);
                 f(b);
@@ -224,6 +231,7 @@ fn backward_op(g: &mut Mat, sink: &mut Sink<'_>, tmp: &mut Vec<f32>) {
             clique,
         } => comm::comm_backward(s, g, h, [offsets, senders, weights], clique, tmp),
         Op::HearLinear(op) => hear::hear_linear_backward(s, g, op, tmp),
+        Op::Attend(op) => attention::attend_backward(s, g, op, tmp),
         Op::LstmGates(_) | Op::LstmTanh => {
             // Never reached: the cell's backward writes the pre-activation gradient directly
             // (see `Graph::lstm`), so the gate and tanh nodes get none.
