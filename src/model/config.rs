@@ -64,6 +64,56 @@ pub enum Init {
     TorchDefault,
 }
 
+/// How an agent combines what the others send (docs/beyond-comm.md).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case", tag = "type")]
+pub enum Comm {
+    /// CommNet's mean of the others' messages (Eq. 2, or Eq. 3 with a range).
+    #[default]
+    Mean,
+    /// Targeted attention: each agent sends a key (`key` wide) and a value (`value` wide) made
+    /// from its state; a receiver forms a query from its own state and reads the
+    /// softmax(q . k / sqrt(key))-weighted sum of the values of itself and the agents it hears.
+    Tarmac {
+        #[serde(default = "default_key")]
+        key: usize,
+        #[serde(default = "default_value")]
+        value: usize,
+    },
+}
+
+fn default_key() -> usize {
+    16
+}
+
+fn default_value() -> usize {
+    32
+}
+
+impl Comm {
+    pub fn is_mean(&self) -> bool {
+        *self == Comm::Mean
+    }
+}
+
+/// What a closed communication gate does (docs/beyond-comm.md). The gate is a learned binary
+/// action per agent and step, sampled from the agent's state and trained by REINFORCE with the
+/// policy; it governs the next exchange.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum GateMode {
+    /// A closed gate keeps the agent's state out of the others' communication; it still hears
+    /// them (the gated mean of the IC3Net paper's equation).
+    Speak,
+    /// A closed gate makes the agent as absent for communication: it neither sends nor hears
+    /// (what the IC3Net code does: its mask multiplies both the sender and the receiver side).
+    Silent,
+}
+
+fn is_one(x: &usize) -> bool {
+    *x == 1
+}
+
 /// Everything that shapes the controller.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -88,6 +138,18 @@ pub struct ModelConfig {
     pub init_hidden: f32,
     /// Vocabulary size of the discrete-communication baseline.
     pub comm_words: usize,
+    /// How CommNet's agents combine the others' messages: the mean (the paper) or targeted
+    /// attention.
+    #[serde(skip_serializing_if = "Comm::is_mean")]
+    pub comm: Comm,
+    /// Communication rounds per environment step of a recurrent module with attention: each
+    /// round reads the others' current state and passes the cell once more. MLP modules count
+    /// their rounds in `hops` (hops - 1 exchanges).
+    #[serde(skip_serializing_if = "is_one")]
+    pub comm_rounds: usize,
+    /// A learned communication gate per agent and step, or none (everyone always speaks).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub gate: Option<GateMode>,
 }
 
 impl Default for ModelConfig {
@@ -105,6 +167,9 @@ impl Default for ModelConfig {
             init_std: 0.2,
             init_hidden: 0.1,
             comm_words: 10,
+            comm: Comm::Mean,
+            comm_rounds: 1,
+            gate: None,
         }
     }
 }
@@ -139,6 +204,14 @@ pub enum ModelConfigError {
     Task,
     #[error("model.comm_range only applies to CommNet")]
     Range,
+    #[error("model.comm and model.gate only apply to CommNet (kind = comm_net)")]
+    CommKind,
+    #[error("model.comm = tarmac needs the linear cell and key, value >= 1")]
+    Tarmac,
+    #[error(
+        "model.comm_rounds must be 1, or more for a recurrent module with model.comm = tarmac (MLP modules count rounds in hops)"
+    )]
+    Rounds,
 }
 
 /// A model configuration checked against its task.
@@ -175,6 +248,19 @@ impl ModelConfig {
         }
         if self.comm_range.is_some() && self.kind != ModelKind::CommNet {
             return Err(ModelConfigError::Range);
+        }
+        if (!self.comm.is_mean() || self.gate.is_some()) && self.kind != ModelKind::CommNet {
+            return Err(ModelConfigError::CommKind);
+        }
+        if let Comm::Tarmac { key, value } = self.comm
+            && (key == 0 || value == 0 || self.mlp_cell != MlpCell::Linear)
+        {
+            return Err(ModelConfigError::Tarmac);
+        }
+        if self.comm_rounds == 0
+            || (self.comm_rounds > 1 && (self.comm.is_mean() || self.module == ModuleKind::Mlp))
+        {
+            return Err(ModelConfigError::Rounds);
         }
         if task.action_heads.is_empty()
             || task.action_heads.contains(&0)

@@ -7,9 +7,12 @@
 //! recurrent modules keep evolving the state of inactive slots (original-code §4.3) and the
 //! fully-connected baseline has a fixed slot order.
 
-use super::config::{Init, MlpCell, ModelKind, ModelSpec, ModuleKind, Nonlin};
+use super::config::{Comm, Init, MlpCell, ModelKind, ModelSpec, ModuleKind, Nonlin};
 use crate::nn::{CommGraph, Graph, Mat, ParamId, Params, Var};
 use rand::{Rng, RngExt};
+use tarmac::AttParams;
+
+mod tarmac;
 
 /// One step's inputs for the columns of a forward call.
 pub struct StepBatch<'a> {
@@ -61,6 +64,9 @@ pub struct StepOutput {
     pub words: Vec<WordChoice>,
     /// State for the next step (recurrent modules).
     pub carry: Carry,
+    /// Log-probabilities of the communication gate, 2 x N (row 1: open), for models with one:
+    /// the action decides whether the agent's state enters the next exchange.
+    pub gate: Option<Var>,
 }
 
 /// Parameter ids of one module f^i.
@@ -74,6 +80,8 @@ struct HopParams {
     t: Option<ParamId>,
     /// Layers of the deep cell.
     deep: Vec<(ParamId, ParamId)>,
+    /// Targeted attention in place of the mean's C (`model.comm = tarmac`).
+    att: Option<AttParams>,
 }
 
 /// The controller: a validated spec and its parameters.
@@ -86,6 +94,8 @@ pub struct Controller {
     heads: Vec<(ParamId, ParamId)>,
     baseline: (ParamId, ParamId),
     talk: Option<(ParamId, ParamId, ParamId)>,
+    /// The communication gate's head (weight, bias), 2 x d.
+    gate: Option<(ParamId, ParamId)>,
 }
 
 impl Controller {
@@ -144,6 +154,7 @@ impl Controller {
                 c: None,
                 t: None,
                 deep: Vec::new(),
+                att: None,
             };
             if let MlpCell::Deep { depth } = cfg.mlp_cell
                 && deep
@@ -161,6 +172,18 @@ impl Controller {
                     add(&mut p, &format!("w{k}_b"), gate * d, 1, d, false),
                 ));
                 match cfg.kind {
+                    ModelKind::CommNet if !cfg.comm.is_mean() => {
+                        let Comm::Tarmac { key, value } = cfg.comm else {
+                            unreachable!("the only other communication")
+                        };
+                        hp.att = Some(AttParams::new(
+                            &mut p,
+                            &mut add,
+                            k,
+                            (d, gate * d),
+                            (key, value),
+                        ));
+                    }
                     ModelKind::CommNet => {
                         hp.c = Some((
                             add(&mut p, &format!("c{k}"), gate * d, d, d, false),
@@ -203,6 +226,12 @@ impl Controller {
         } else {
             None
         };
+        let gate_head = cfg.gate.map(|_| {
+            (
+                add(&mut p, "gate", 2, d, d, false),
+                add(&mut p, "gate_b", 2, 1, d, false),
+            )
+        });
         Self {
             spec,
             params: p,
@@ -211,6 +240,7 @@ impl Controller {
             heads,
             baseline,
             talk,
+            gate: gate_head,
         }
     }
 
@@ -333,6 +363,9 @@ impl Controller {
         messages: &mut Vec<Var>,
         pre: Var,
     ) -> Var {
+        if let Some(att) = &m.att {
+            return self.hear_attention(g, att, h, b, messages, pre);
+        }
         if let Some((c, cb)) = m.c {
             let (c, cb) = (g.param(c), g.param(cb));
             debug_assert!(
@@ -471,38 +504,50 @@ impl Controller {
             (ModuleKind::Rnn, _) | (ModuleKind::Lstm, _) => {
                 let lstm = cfg.module == ModuleKind::Lstm;
                 let ex = self.encode(g, b, &mut scratch.idx);
-                let h_prev = carry.h.unwrap_or_else(|| g.constant(d, n, cfg.init_hidden));
+                let mut h = carry.h.unwrap_or_else(|| g.constant(d, n, cfg.init_hidden));
+                let mut c_state = carry.c;
                 let m = self.module(0);
                 let (w, wb) = m.w.expect("recurrent cell has W");
                 let (w, wb) = (g.param(w), g.param(wb));
-                // ex is read here only, so the products go into its buffer.
-                let mut pre = match m.c {
-                    // The LSTM's C acts after the mean (original-code §4.2): E x + W h + C mean(h) in
-                    // one op, one product per column on the broadcast graph.
-                    Some((c, cb)) if lstm => {
-                        messages.push(h_prev);
-                        let (c, cb) = (g.param(c), g.param(cb));
-                        g.hear_linear(h_prev, w, c, Some(wb), Some(cb), ex, b.graph)
+                // Each round hears the others' current state and passes the cell once more
+                // (one round: the paper's step).
+                for round in 0..cfg.comm_rounds {
+                    // ex is read by the last round only, so that round's products go into its
+                    // buffer.
+                    let last = round + 1 == cfg.comm_rounds;
+                    let mut pre = match m.c {
+                        // The LSTM's C acts after the mean (original-code §4.2): E x + W h + C
+                        // mean(h) in one op, one product per column on the broadcast graph.
+                        Some((c, cb)) if lstm => {
+                            messages.push(h);
+                            let (c, cb) = (g.param(c), g.param(cb));
+                            g.hear_linear(h, w, c, Some(wb), Some(cb), ex, b.graph)
+                        }
+                        _ => {
+                            let pre = if last {
+                                g.linear_acc_into(h, w, Some(wb), ex)
+                            } else {
+                                g.linear_acc(h, w, Some(wb), ex)
+                            };
+                            self.hear(g, m, h, b, &mut messages, pre)
+                        }
+                    };
+                    if let Some(pw) = prev_words {
+                        let heard = self.talk_term(g, b.graph, pw, scratch);
+                        pre = g.add(pre, heard);
                     }
-                    _ => {
-                        let pre = g.linear_acc_into(h_prev, w, Some(wb), ex);
-                        self.hear(g, m, h_prev, b, &mut messages, pre)
-                    }
-                };
-                if let Some(pw) = prev_words {
-                    let heard = self.talk_term(g, b.graph, pw, scratch);
-                    pre = g.add(pre, heard);
+                    h = if lstm {
+                        let c_prev = c_state.unwrap_or_else(|| g.constant(d, n, cfg.init_hidden));
+                        // The LSTM's own nonlinearity: h = sigma(c) * o with sigma = tanh.
+                        let (h, c) = g.lstm(pre, c_prev);
+                        c_state = Some(c);
+                        h
+                    } else {
+                        self.act(g, pre)
+                    };
                 }
-                let h = if lstm {
-                    let c_prev = carry.c.unwrap_or_else(|| g.constant(d, n, cfg.init_hidden));
-                    // The LSTM's own nonlinearity: h = sigma(c) * o with sigma = tanh.
-                    let (h, c) = g.lstm(pre, c_prev);
-                    out_carry.c = Some(c);
-                    h
-                } else {
-                    self.act(g, pre)
-                };
                 out_carry.h = Some(h);
+                out_carry.c = c_state.filter(|_| lstm);
                 if self.talk.is_some() {
                     words.push(self.sample_words(g, h, scratch, sample));
                 }
@@ -518,6 +563,12 @@ impl Controller {
         }
         let (bw, bb) = (g.param(self.baseline.0), g.param(self.baseline.1));
         let baseline = g.linear(h, bw, Some(bb));
+        // The gate's two actions (closed, open), drawn by the caller like an action head.
+        let gate = self.gate.map(|(gw, gb)| {
+            let (gw, gb) = (g.param(gw), g.param(gb));
+            let z = g.linear(h, gw, Some(gb));
+            g.log_softmax(z)
+        });
         StepOutput {
             log_probs,
             baseline,
@@ -525,6 +576,7 @@ impl Controller {
             messages,
             words,
             carry: out_carry,
+            gate,
         }
     }
 

@@ -8,9 +8,12 @@ pub mod config;
 pub mod controller;
 
 pub use config::{
-    MlpCell, ModelConfig, ModelConfigError, ModelKind, ModelSpec, ModuleKind, Nonlin, TaskShape,
+    Comm, GateMode, MlpCell, ModelConfig, ModelConfigError, ModelKind, ModelSpec, ModuleKind,
+    Nonlin, TaskShape,
 };
 pub use controller::{Carry, Controller, Scratch, StepBatch, StepOutput, WordChoice};
 
+#[cfg(test)]
+mod comm_tests;
 #[cfg(test)]
 mod tests;

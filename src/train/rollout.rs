@@ -17,6 +17,7 @@
 //! gradients up to summation order); early in the curriculum most slots are untouched, so this
 //! does a fraction of the work. Recording turns it off, to show every slot.
 
+mod gate;
 mod loss;
 
 use super::columns::SharedColumns;
@@ -79,6 +80,15 @@ pub struct ShardStats {
     /// Supervised loss summed (cross-entropy per agent).
     pub xent: f64,
     pub loss: f64,
+    /// Alive agent-steps that drew a communication gate, and how many opened it.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub gate_steps: u64,
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub gate_open: u64,
+}
+
+fn is_zero(x: &u64) -> bool {
+    *x == 0
 }
 
 impl ShardStats {
@@ -97,6 +107,8 @@ impl ShardStats {
         self.paper_score += o.paper_score;
         self.xent += o.xent;
         self.loss += o.loss;
+        self.gate_steps += o.gate_steps;
+        self.gate_open += o.gate_open;
     }
 }
 
@@ -110,6 +122,8 @@ struct StepRec {
     n_heads: usize,
     n_words: usize,
     baseline: Var,
+    /// The communication gate's log-probabilities (models with a gate).
+    gate: Option<Var>,
     word_start: usize,
     /// Node index at the start of this step (truncated BPTT marks).
     mark: usize,
@@ -194,6 +208,8 @@ struct Trajectory {
     rewards: Vec<f32>,
     terminal: Vec<f32>,
     done: Vec<bool>,
+    /// The communication gate's flags, actions and gated graph.
+    gate: gate::Gates,
 }
 
 /// Step 3's buffers: one environment's actions and rewards.
@@ -287,6 +303,7 @@ impl Shard {
         let how = Layout::of(model, self.share_pristine);
         self.shared.reset(n_ep, dims.j_slots);
         self.traj.clear(dims);
+        self.traj.gate.reset(model, n_ep, dims.j_slots);
         self.cols.clear_run(dims);
         self.env_step.actions.resize(dims.j_slots * dims.n_heads, 0);
         self.env_step.rewards.resize(dims.j_slots, 0.0);
@@ -331,6 +348,14 @@ impl Shard {
                     &traj.col_slot[col_start..],
                 );
             }
+            let heard = if how.delayed {
+                &cols.graph_prev
+            } else {
+                &cols.graph_now
+            };
+            let col_slot = &traj.col_slot[col_start..];
+            traj.gate
+                .gate_graph(heard, &traj.col_ep[col_start..], col_slot);
             let out = forward(
                 model, &mut g, cols, carry, how, n_ep, scratch, rngs, traj, col_start,
             );
@@ -338,6 +363,9 @@ impl Shard {
             let act_base = col_start * dims.n_heads;
             sample_actions(&g, &out, cols, traj, rngs, plan, col_start, dims.n_heads);
             apply_overrides(overrides, t, traj, col_start, n_cols, dims.n_heads);
+            let col_ep = &traj.col_ep[col_start..];
+            traj.gate
+                .sample(&g, &out, cols, col_ep, rngs, plan.greedy, &mut stats);
             let word_start = traj.col_words.len();
             for w in &out.words {
                 traj.col_words.extend_from_slice(&w.words);
@@ -356,11 +384,11 @@ impl Shard {
                 graph: &g,
                 out: &out,
                 envs,
-                heard: if how.delayed {
+                heard: traj.gate.heard(if how.delayed {
                     &cols.graph_prev
                 } else {
                     &cols.graph_now
-                },
+                }),
             });
             traj.record_step(&out, col_start, n_cols, word_start, mark);
             carry = out.carry;
@@ -465,6 +493,7 @@ impl Trajectory {
             n_heads: out.log_probs.len(),
             n_words: out.words.len(),
             baseline: out.baseline,
+            gate: out.gate,
             word_start,
             mark,
         });
@@ -576,11 +605,11 @@ fn forward(
     traj: &Trajectory,
     col_start: usize,
 ) -> crate::model::StepOutput {
-    let graph = if how.delayed {
+    let graph = traj.gate.heard(if how.delayed {
         &cols.graph_prev
     } else {
         &cols.graph_now
-    };
+    });
     let batch = StepBatch {
         offsets: &cols.offsets,
         idx: &cols.idx,

@@ -62,6 +62,9 @@ pub struct EpochMetrics {
     /// Wall time of this epoch and of the run so far, seconds.
     pub epoch_s: f64,
     pub wall_s: f64,
+    /// Fraction of alive agent-steps whose communication gate was open (models with a gate).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub gate_open: Option<f64>,
 }
 
 /// Result of evaluating a policy on fresh episodes.
@@ -469,6 +472,8 @@ impl Trainer {
             agent_steps_per_s: total.agent_steps as f64 / dt,
             epoch_s: dt,
             wall_s: self.wall_s,
+            gate_open: (total.gate_steps > 0)
+                .then(|| total.gate_open as f64 / total.gate_steps as f64),
         }))
     }
 

@@ -43,7 +43,10 @@ impl<'a> Graph<'a> {
         let (dv, nv) = self.shape(v);
         assert_eq!(self.shape(k), (dk, n), "attend: q and k shapes differ");
         assert_eq!(nv, n, "attend: v has {nv} columns for {n} queries");
-        assert!(q != k && k != v && q != v, "attend: q, k, v must be distinct");
+        assert!(
+            q != k && k != v && q != v,
+            "attend: q, k, v must be distinct"
+        );
         assert_eq!(
             graph.n_receivers(),
             n,
@@ -75,7 +78,10 @@ impl<'a> Graph<'a> {
                 val(nodes, values, params, q).as_slice(),
                 val(nodes, values, params, k).as_slice(),
             );
-            let (offs, lst) = (&self.tape.u32s[offsets.range()], &self.tape.u32s[list_span.range()]);
+            let (offs, lst) = (
+                &self.tape.u32s[offsets.range()],
+                &self.tape.u32s[list_span.range()],
+            );
             let f32s = &mut self.tape.f32s;
             for r in 0..n {
                 let qr = &qv[r * dk..(r + 1) * dk];
@@ -243,7 +249,11 @@ mod tests {
         params.add("v", vm.clone());
         let mut tape = Tape::new();
         let mut g = tape.graph(&params);
-        let (q, k, v) = (g.param(ParamId(0)), g.param(ParamId(1)), g.param(ParamId(2)));
+        let (q, k, v) = (
+            g.param(ParamId(0)),
+            g.param(ParamId(1)),
+            g.param(ParamId(2)),
+        );
         let out = g.attend(q, k, v, &graph);
         let got = g.value(out).clone();
         for r in 0..n {
@@ -282,13 +292,23 @@ mod tests {
         }
         let p = rand_params(&[("q", 4, 5), ("k", 4, 5), ("v", 3, 5)], 7);
         check("attend", p, |g| {
-            let (q, k, v) = (g.param(ParamId(0)), g.param(ParamId(1)), g.param(ParamId(2)));
+            let (q, k, v) = (
+                g.param(ParamId(0)),
+                g.param(ParamId(1)),
+                g.param(ParamId(2)),
+            );
             g.attend(q, k, v, &graph)
         });
         // Through layers, as the controller uses it: q, k, v projections of one state, and
         // the read fed back through a nonlinearity.
         let p = rand_params(
-            &[("h", 3, 5), ("wq", 2, 3), ("wk", 2, 3), ("wv", 4, 3), ("bq", 2, 1)],
+            &[
+                ("h", 3, 5),
+                ("wq", 2, 3),
+                ("wk", 2, 3),
+                ("wv", 4, 3),
+                ("bq", 2, 1),
+            ],
             8,
         );
         check("attend-projected", p, |g| {

@@ -118,7 +118,7 @@ impl LossTerms {
         }
     }
 
-    /// One step's loss nodes: each head's and each word's chosen log-probabilities weighted
+    /// One step's loss nodes: each head's, each word's and the gate's chosen log-probabilities weighted
     /// by [`Self::step_weights`], and the learned baseline's squared error.
     fn step_terms(
         &mut self,
@@ -141,6 +141,12 @@ impl LossTerms {
             let wlp = traj.rec_vars[rec.lp_start + rec.n_heads + k];
             let s = rec.word_start + k * n_cols;
             let chosen = g.gather(wlp, &traj.col_words[s..s + n_cols]);
+            self.nodes.push(g.weighted_sum(chosen, &self.weights));
+        }
+        // The communication gate is an action like the others: its drawn choice's
+        // log-probability, weighted by the same (b - R).
+        if let Some(glp) = rec.gate {
+            let chosen = g.gather(glp, traj.gate.actions(rec.col_start, rec.col_end));
             self.nodes.push(g.weighted_sum(chosen, &self.weights));
         }
         if plan.baseline == BaselineConfig::Learned {
