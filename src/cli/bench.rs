@@ -7,6 +7,7 @@
 //!    Xeon; decisions §7.1).
 //! 2. The plain product rate of the same shapes, ours against matrixmultiply's.
 //! 3. End-to-end training throughput (environment, forward, backward, update) per preset.
+//! 4. The same per communication module (`bench_comm`), on 2 threads.
 
 use super::BenchArgs;
 use super::bench_reference::Reference;
@@ -222,6 +223,10 @@ fn reference_net(episodes: usize) -> Reference {
 /// small stable workload for `valgrind --tool=callgrind` (instruction counts do not depend on
 /// the machine's load, unlike wall-clock time).
 fn run_only(a: &BenchArgs) -> Result<bool> {
+    if a.comm_only {
+        super::bench_comm::run(a.quick)?;
+        return Ok(true);
+    }
     if let Some(n) = a.autodiff_only {
         let input = shard_input(B);
         let net = ReferenceNet::new(B * J);
@@ -589,6 +594,7 @@ pub fn run(a: &BenchArgs) -> Result<()> {
             );
         }
     }
+    super::bench_comm::run(a.quick)?;
     Ok(())
 }
 
@@ -602,10 +608,10 @@ fn load_preset(name: &str, full_bptt: bool) -> Result<commnet::train::Experiment
 }
 
 /// What [`measure`] reports.
-struct Throughput {
-    episodes_per_s: f64,
+pub(super) struct Throughput {
+    pub(super) episodes_per_s: f64,
     /// Alive agents only.
-    agent_steps_per_s: f64,
+    pub(super) agent_steps_per_s: f64,
     seconds_per_update: f64,
     /// Columns the network evaluated per step, as a share of all slots (below 1 for recurrent
     /// models because untouched slots share a column; the alive share for feed-forward ones).
@@ -613,7 +619,7 @@ struct Throughput {
 }
 
 /// Run `updates` updates after three warm-up ones.
-fn measure(tr: &mut Trainer, updates: usize) -> Result<Throughput> {
+pub(super) fn measure(tr: &mut Trainer, updates: usize) -> Result<Throughput> {
     // Warm-up: the tape's buffers grow to their working size over the first updates (page
     // faults measured: the same count after 2 updates as after 10), which a long training run
     // pays once; 3 updates leave the LSTM 15 % faster per update than 1 did.

@@ -5,6 +5,7 @@ mod babi;
 #[macro_use]
 pub mod out;
 pub mod bench;
+mod bench_comm;
 mod bench_reference;
 pub mod commands;
 
@@ -168,6 +169,10 @@ pub struct BenchArgs {
     /// Shorter measurement (for a smoke run).
     #[arg(long)]
     pub quick: bool,
+    /// Only the communication modules' training throughput (CommNet's mean, attention, the
+    /// gate) on 2 threads.
+    #[arg(long)]
+    pub comm_only: bool,
     /// Run only N single-threaded forward+backward steps of the reference network (for callgrind).
     #[arg(long, hide = true, value_name = "N")]
     pub autodiff_only: Option<usize>,

@@ -222,8 +222,8 @@ fn tarmac_mlp_forward_matches_hand_computation() {
             .map(|s| (q.column(r).dot(&k.column(s)) / 3f32.sqrt()).exp())
             .collect();
         let z: f32 = s.iter().sum();
-        for j in 0..3 {
-            read.column_mut(r).axpy(s[j] / z, &v.column(j), 1.0);
+        for (j, sj) in s.iter().enumerate() {
+            read.column_mut(r).axpy(sj / z, &v.column(j), 1.0);
         }
     }
     let pre = bcast(&(&ex + p(&c, "w0") * &h), &p(&c, "w0_b")) + p(&c, "att_c0") * &read;
@@ -422,11 +422,13 @@ fn communication_options_are_validated_and_the_default_serialises_as_before() {
         ModelConfigError::Rounds,
         "rounds are the attention's"
     );
-    // The paper's configuration writes no new key, so saved runs read and compare as before.
+    // A configuration saved without these keys reads as the paper's (mean, one round, no
+    // gate), and the keys are written, so `--set model.comm=...` finds them.
+    let old: ModelConfig = serde_json::from_str(r#"{"kind": "comm_net", "hidden": 50}"#).unwrap();
+    assert_eq!(old, ModelConfig::default());
     let json = serde_json::to_string(&ModelConfig::default()).unwrap();
-    for key in ["\"comm\"", "comm_rounds", "gate"] {
-        assert!(!json.contains(key), "{json}");
-    }
+    assert!(json.contains(r#""comm":{"type":"mean"}"#), "{json}");
+    assert!(json.contains(r#""comm_rounds":1"#) && json.contains(r#""gate":null"#));
     // A preset names the attention by type, with the published widths by default.
     let cfg: ModelConfig =
         serde_json::from_str(r#"{"comm": {"type": "tarmac"}, "gate": "silent"}"#).unwrap();

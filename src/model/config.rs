@@ -110,10 +110,6 @@ pub enum GateMode {
     Silent,
 }
 
-fn is_one(x: &usize) -> bool {
-    *x == 1
-}
-
 /// Everything that shapes the controller.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -140,15 +136,12 @@ pub struct ModelConfig {
     pub comm_words: usize,
     /// How CommNet's agents combine the others' messages: the mean (the paper) or targeted
     /// attention.
-    #[serde(skip_serializing_if = "Comm::is_mean")]
     pub comm: Comm,
     /// Communication rounds per environment step of a recurrent module with attention: each
     /// round reads the others' current state and passes the cell once more. MLP modules count
     /// their rounds in `hops` (hops - 1 exchanges).
-    #[serde(skip_serializing_if = "is_one")]
     pub comm_rounds: usize,
     /// A learned communication gate per agent and step, or none (everyone always speaks).
-    #[serde(skip_serializing_if = "Option::is_none")]
     pub gate: Option<GateMode>,
 }
 

@@ -2,6 +2,7 @@
 
 pub mod babi;
 mod babi_presets;
+mod beyond_presets;
 mod columns;
 pub mod config;
 pub mod presets;

@@ -194,9 +194,12 @@ pub fn names() -> Vec<&'static str> {
     all().map(|(n, _)| *n).collect()
 }
 
-/// Every preset: the games', then bAbI's.
+/// Every preset: the games', then bAbI's, then those beyond the paper.
 fn all() -> impl Iterator<Item = &'static (&'static str, &'static str)> {
-    PRESETS.iter().chain(super::babi_presets::BABI_PRESETS)
+    PRESETS
+        .iter()
+        .chain(super::babi_presets::BABI_PRESETS)
+        .chain(super::beyond_presets::BEYOND_PRESETS)
 }
 
 /// Load a preset by name.

@@ -81,14 +81,10 @@ pub struct ShardStats {
     pub xent: f64,
     pub loss: f64,
     /// Alive agent-steps that drew a communication gate, and how many opened it.
-    #[serde(default, skip_serializing_if = "is_zero")]
+    #[serde(default, skip_serializing_if = "gate::is_zero")]
     pub gate_steps: u64,
-    #[serde(default, skip_serializing_if = "is_zero")]
+    #[serde(default, skip_serializing_if = "gate::is_zero")]
     pub gate_open: u64,
-}
-
-fn is_zero(x: &u64) -> bool {
-    *x == 0
 }
 
 impl ShardStats {
@@ -348,14 +344,9 @@ impl Shard {
                     &traj.col_slot[col_start..],
                 );
             }
-            let heard = if how.delayed {
-                &cols.graph_prev
-            } else {
-                &cols.graph_now
-            };
             let col_slot = &traj.col_slot[col_start..];
             traj.gate
-                .gate_graph(heard, &traj.col_ep[col_start..], col_slot);
+                .gate_graph(cols.heard(how), &traj.col_ep[col_start..], col_slot);
             let out = forward(
                 model, &mut g, cols, carry, how, n_ep, scratch, rngs, traj, col_start,
             );
@@ -384,11 +375,7 @@ impl Shard {
                 graph: &g,
                 out: &out,
                 envs,
-                heard: traj.gate.heard(if how.delayed {
-                    &cols.graph_prev
-                } else {
-                    &cols.graph_now
-                }),
+                heard: traj.gate.heard(cols.heard(how)),
             });
             traj.record_step(&out, col_start, n_cols, word_start, mark);
             carry = out.carry;
@@ -569,6 +556,16 @@ impl StepColumns {
         });
     }
 
+    /// The graph this step hears (before any gate): its own, or last step's for recurrent
+    /// modules.
+    fn heard(&self, how: Layout) -> &CommGraph {
+        if how.delayed {
+            &self.graph_prev
+        } else {
+            &self.graph_now
+        }
+    }
+
     /// The graph a recurrent module hears at the next step, from this step's columns and the
     /// positions after the environments moved.
     fn hear_next(
@@ -605,11 +602,7 @@ fn forward(
     traj: &Trajectory,
     col_start: usize,
 ) -> crate::model::StepOutput {
-    let graph = traj.gate.heard(if how.delayed {
-        &cols.graph_prev
-    } else {
-        &cols.graph_now
-    });
+    let graph = traj.gate.heard(cols.heard(how));
     let batch = StepBatch {
         offsets: &cols.offsets,
         idx: &cols.idx,

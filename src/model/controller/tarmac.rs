@@ -11,6 +11,10 @@ use super::Controller;
 use crate::model::StepBatch;
 use crate::nn::{Graph, ParamId, Params, Var};
 
+/// The controller's initialiser: `add(params, name, rows, cols, fan_in, lookup_table)`.
+pub(super) type AddParam<'a> =
+    dyn FnMut(&mut Params, &str, usize, usize, usize, bool) -> ParamId + 'a;
+
 /// Parameter ids of one module's attention: the query, key and value layers (weight, bias)
 /// and the read-out `C_a` (no bias: W's bias already sits in the pre-activation).
 #[derive(Clone, Debug)]
@@ -22,11 +26,11 @@ pub(super) struct AttParams {
 }
 
 impl AttParams {
-    /// Add module `k`'s attention parameters through the controller's initialiser `add(p,
-    /// name, rows, cols, fan_in)`; `out` is the pre-activation's height (4 d for the LSTM).
+    /// Add module `k`'s attention parameters through the controller's initialiser `add`;
+    /// `out` is the pre-activation's height (4 d for the LSTM).
     pub(super) fn new(
         p: &mut Params,
-        add: &mut dyn FnMut(&mut Params, &str, usize, usize, usize, bool) -> ParamId,
+        add: &mut AddParam<'_>,
         k: usize,
         (d, out): (usize, usize),
         (key, value): (usize, usize),

@@ -12,6 +12,11 @@ use crate::model::{Controller, GateMode, StepOutput};
 use crate::nn::{CommGraph, Graph};
 use rand::rngs::SmallRng;
 
+/// Statistics of models without a gate are saved as before: without the gate's counts.
+pub(super) fn is_zero(x: &u64) -> bool {
+    *x == 0
+}
+
 /// One rollout's gate: the open flag of every slot, the drawn actions and this step's gated
 /// graph. Inert (and empty) for models without a gate.
 #[derive(Default)]
@@ -131,7 +136,7 @@ mod tests {
     #[test]
     fn a_closed_gate_drops_the_sender_and_in_the_silent_mode_the_listener() {
         let mut heard = CommGraph::default();
-        heard.broadcast(&[0..3], &[true; 3]);
+        heard.broadcast(std::slice::from_ref(&(0..3)), &[true; 3]);
         let (col_ep, col_slot) = ([0u32; 3], [0u32, 1, 2]);
         for (mode, hears_1) in [
             (GateMode::Speak, vec![(0, 0.5), (2, 0.5)]),
