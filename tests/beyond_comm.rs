@@ -71,8 +71,10 @@ fn the_gate_is_drawn_by_every_alive_agent_logged_and_moved_by_training() {
         rates.push(rate);
     }
     eprintln!("gate open rate, untrained then per epoch: {rates:?}");
+    // Forty updates move the open rate well away from the untrained one (on this seed it
+    // rises from about 0.63 to 0.97).
     assert!(
-        (rates[4] - rates[0]).abs() > 0.01,
+        (rates[4] - rates[0]).abs() > 0.1,
         "training moves the gate: open rates {rates:?}"
     );
     // A model without a gate logs none.

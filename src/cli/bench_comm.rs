@@ -11,18 +11,18 @@ const ROWS: [(&str, [&str; 4]); 2] = [
         "hard junction, RNN, h = 1",
         [
             "traffic-hard-commnet-rnn",
-            "traffic-hard-tarmac-rnn",
-            "traffic-hard-tarmac2-rnn",
-            "traffic-hard-ic3net-rnn",
+            "beyond-traffic-hard-tarmac-rnn",
+            "beyond-traffic-hard-tarmac2-rnn",
+            "beyond-traffic-hard-ic3net-rnn",
         ],
     ),
     (
         "combat m = 5, MLP",
         [
             "combat-commnet-mlp",
-            "combat-tarmac-mlp",
-            "combat-tarmac2-mlp",
-            "combat-ic3net-mlp",
+            "beyond-combat-tarmac-mlp",
+            "beyond-combat-tarmac2-mlp",
+            "beyond-combat-ic3net-mlp",
         ],
     ),
 ];
@@ -43,7 +43,7 @@ pub fn run(quick: bool) -> Result<()> {
             let m = super::bench::measure(&mut tr, updates)?;
             let base = *mean.get_or_insert(m.episodes_per_s);
             println!(
-                "  {task:<26} {name:<26} {:>7.0} episodes/s  {:>9.0} agent-steps/s  ({:.2}x CommNet's)",
+                "  {task:<26} {name:<32} {:>7.0} episodes/s  {:>9.0} agent-steps/s  ({:.2}x CommNet's)",
                 m.episodes_per_s,
                 m.agent_steps_per_s,
                 m.episodes_per_s / base
