@@ -213,6 +213,7 @@ fn tarmac_mlp_forward_matches_hand_computation() {
     // Hop 0: h = tanh(E x + b_E + b_W). Hop 1: tanh(E x + W h + b_W + C_a read), where agent
     // r reads sum_s softmax_s(q_r . k_s / sqrt 3) v_s over s in {0, 1, 2}.
     let h = bcast(&ex, &p(&c, "w0_b")).map(fast_tanh);
+    let h_first = h.clone();
     let q = bcast(&(p(&c, "att_q0") * &h), &p(&c, "att_q0_b"));
     let k = bcast(&(p(&c, "att_k0") * &h), &p(&c, "att_k0_b"));
     let v = bcast(&(p(&c, "att_v0") * &h), &p(&c, "att_v0_b"));
@@ -235,6 +236,17 @@ fn tarmac_mlp_forward_matches_hand_computation() {
     }
     let got = forward(&c, &obs(&words), &all_alive(3));
     assert!((got - want).abs().max() < 1e-5);
+    // What the analysis reads as agent 1's communication vector: its value without the bias.
+    let msg: Vec<f32> = v.column(1).iter().copied().collect();
+    let cv = c
+        .communication_vector(0, &msg)
+        .expect("attention sends a value");
+    let want = p(&c, "att_v0") * h_first.column(1);
+    assert!(
+        cv.iter()
+            .zip(want.iter())
+            .all(|(a, b)| (a - b).abs() < 1e-5)
+    );
 }
 
 /// The whole step's gradient (two steps of a two-round attention LSTM with a gate head, on a
@@ -372,7 +384,7 @@ fn the_gate_head_gives_two_log_probabilities_per_agent() {
 }
 
 #[test]
-fn communication_options_are_validated_and_the_default_serialises_as_before() {
+fn communication_options_are_validated_and_configs_saved_without_them_read_as_the_paper() {
     let task = TaskShape {
         input_dim: 4,
         action_heads: vec![2],

@@ -265,6 +265,8 @@ impl Controller {
     /// the recurrent modules send one per step. The linear cell and the RNN record C h + b_C, so
     /// the bias is taken off; the LSTM records the raw h (C sits on the receiver side there), so
     /// C is applied; the lever code's deep cell averages the raw h, so c~ = h.
+    /// With attention the message is the value v = W_v h + b_v every receiver reads a share
+    /// of, so c~ = W_v h (one per round for recurrent modules).
     /// `None` when the model sends no such message.
     pub fn communication_vector(&self, index: usize, message: &[f32]) -> Option<Vec<f32>> {
         let cfg = &self.spec.cfg;
@@ -276,6 +278,9 @@ impl Controller {
         } else {
             0
         };
+        if let Some(att) = &self.module(hop).att {
+            return att.value_without_bias(&self.params, message);
+        }
         let (c, cb) = self.module(hop).c?;
         let (c, cb) = (self.params.get(c), self.params.get(cb));
         if cfg.module == ModuleKind::Lstm {

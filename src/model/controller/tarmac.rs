@@ -53,6 +53,21 @@ impl AttParams {
     }
 }
 
+impl AttParams {
+    /// A recorded value v = W_v h + b_v without the bias every sender adds alike (`None` if
+    /// `message` is not a value of this module).
+    pub(super) fn value_without_bias(&self, params: &Params, message: &[f32]) -> Option<Vec<f32>> {
+        let b = params.get(self.v.1);
+        (message.len() == b.nrows()).then(|| {
+            message
+                .iter()
+                .zip(b.as_slice())
+                .map(|(m, b)| m - b)
+                .collect()
+        })
+    }
+}
+
 impl Controller {
     /// `pre + C_a attend(W_q h + b_q, W_k h + b_k, W_v h + b_v)` over `b.graph` (the others
     /// this column hears, itself added by the op); the values are what the step records as its
