@@ -143,3 +143,64 @@ fn the_workbench_draws_a_combat_game() {
     let shown = |team: char| (1..=5).any(|k| screen.contains(&format!("{team}{k}:3")));
     assert!(shown('A') && shown('B'), "{screen}");
 }
+
+#[test]
+fn metrics_and_evaluations_carry_win_draw_loss_and_enemy_health() {
+    use std::sync::atomic::AtomicBool;
+    let mut cfg = small(5);
+    cfg.train.updates_per_epoch = 2;
+    let mut t = Trainer::new(cfg, 1).unwrap();
+    let m = t
+        .run_epoch(&AtomicBool::new(false), |_, _, _| {})
+        .unwrap()
+        .unwrap();
+    let o = &m.outcomes;
+    let keys: Vec<&str> = o.keys().map(|k| k.as_str()).collect();
+    assert_eq!(keys, ["draw", "enemy_health", "loss", "win"]);
+    assert!(
+        (o["win"] + o["draw"] + o["loss"] - 1.0).abs() < 1e-12,
+        "{o:?}"
+    );
+    assert!((o["win"] - m.success).abs() < 1e-12, "{o:?}");
+    // Two bots of 3 health each: between none and all of it left.
+    assert!((0.0..=6.0).contains(&o["enemy_health"]), "{o:?}");
+    // A win leaves the bots no health, so the code's reward is -1 per slot for every game not
+    // won, less 0.1 per bot health point: the mean team reward (2 slots) follows exactly.
+    let expected = -2.0 * (1.0 - o["win"]) - 2.0 * 0.1 * o["enemy_health"];
+    assert!(
+        (m.reward - expected).abs() < 1e-5,
+        "{} vs {expected}",
+        m.reward
+    );
+    let line = serde_json::to_value(&m).unwrap();
+    assert!(line["outcomes"]["loss"].is_number(), "{line}");
+
+    let r = t.evaluate(300, 4, 1.0);
+    let o = &r.outcomes;
+    assert!(
+        (o["win"] - r.success).abs() < 1e-12 && o["loss"] > 0.0,
+        "{o:?}"
+    );
+    assert!(
+        (o["win"] + o["draw"] + o["loss"] - 1.0).abs() < 1e-12,
+        "{o:?}"
+    );
+}
+
+#[test]
+fn tasks_without_outcomes_write_none_and_old_metrics_load() {
+    let mut cfg = presets::load("traffic-easy-commnet-mlp").unwrap();
+    cfg.train.episodes_per_update = 4;
+    let t = Trainer::new(cfg, 1).unwrap();
+    let r = t.evaluate(8, 1, 1.0);
+    assert!(r.outcomes.is_empty());
+    let v = serde_json::to_value(&r).unwrap();
+    assert!(v.get("outcomes").is_none(), "{v}");
+    let old: commnet::train::EvalReport = serde_json::from_value(serde_json::json!({
+        "episodes": 8, "success": 0.5, "failure": 0.5, "failure_ci95": [0.2, 0.8],
+        "reward": -1.0, "score": 0.5, "paper_score": 0.5, "hardness": 1.0,
+        "curriculum_value": null
+    }))
+    .unwrap();
+    assert!(old.outcomes.is_empty());
+}

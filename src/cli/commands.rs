@@ -87,16 +87,18 @@ pub fn train(dir: &Path, a: &TrainArgs) -> Result<()> {
     let started = Instant::now();
     let mut last_print = Instant::now();
     let stop_on_closed_pipe = stop.clone();
+    let names = session.trainer.outcome_names();
     let outcome = session.train(
         &stop,
         |m, _| {
             // A closed pipe (`| head`) stops training as Ctrl-C does: checkpoint saved, quietly.
             let shown = out::try_line(format_args!(
-                "epoch {:>4}/{epochs}  score {:.3}{}  success {:.3}  reward {:>8.3}  base.loss {:.4}{}  {:.0} ep/s  {:.0} agent-steps/s  {:.1}s",
+                "epoch {:>4}/{epochs}  score {:.3}{}  success {:.3}{}  reward {:>8.3}  base.loss {:.4}{}  {:.0} ep/s  {:.0} agent-steps/s  {:.1}s",
                 m.epoch,
                 m.score,
                 if (m.paper_score - m.score).abs() > 1e-12 { format!(" (paper {:.3})", m.paper_score) } else { String::new() },
                 m.success,
+                outcome_fields(&m.outcomes, names),
                 m.reward,
                 m.baseline_loss,
                 m.curriculum_value.map(|v| format!("  curric {v:.3}")).unwrap_or_default(),
@@ -177,11 +179,24 @@ pub fn eval(dir: &Path, a: &EvalArgs) -> Result<()> {
         r.failure_ci95.0,
         r.failure_ci95.1
     );
+    for name in s.trainer.outcome_names() {
+        if let Some(v) = r.outcomes.get(*name) {
+            outln!("  {name:<12} {v:.4}");
+        }
+    }
     outln!("  reward       {:.4}", r.reward);
     if let Some(v) = r.curriculum_value {
         outln!("  curriculum   {v:.3}");
     }
     Ok(())
+}
+
+/// The task's own outcomes for an epoch line, in the task's order (`  win 0.120  draw ...`).
+fn outcome_fields(values: &std::collections::BTreeMap<String, f64>, names: &[&str]) -> String {
+    names
+        .iter()
+        .filter_map(|n| values.get(*n).map(|v| format!("  {n} {v:.3}")))
+        .collect()
 }
 
 pub fn runs(dir: &Path) -> Result<()> {

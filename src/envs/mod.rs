@@ -56,6 +56,15 @@ pub trait Env: Send {
     }
     /// Whether the episode counts as a success (traffic: no collision; levers: all distinct).
     fn success(&self) -> bool;
+    /// Names of the task's own per-episode outcome values beyond success and score (combat:
+    /// `win`, `draw`, `loss`, `enemy_health`); the trainer sums them over episodes and the
+    /// metrics show their means under these names. None by default.
+    fn outcome_names(&self) -> &'static [&'static str] {
+        &[]
+    }
+    /// Add the finished episode's outcome values to `sums`, one per name of
+    /// [`Env::outcome_names`], in that order.
+    fn add_outcomes(&self, _sums: &mut [f64]) {}
     /// Set the curriculum hardness h in [0, 1] (original-code §5.6); a no-op for tasks without one.
     fn set_curriculum(&mut self, _h: f64) {}
     /// The task's headline score of the finished episode (levers: the code's

@@ -54,7 +54,7 @@ pub struct UpdatePlan {
 }
 
 /// Per-shard totals for one update.
-#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct ShardStats {
     pub episodes: usize,
     pub successes: usize,
@@ -79,6 +79,10 @@ pub struct ShardStats {
     /// Supervised loss summed (cross-entropy per agent).
     pub xent: f64,
     pub loss: f64,
+    /// The task's own outcome values ([`Env::outcome_names`]) summed over episodes; empty for
+    /// a task without any, so its checkpoints read as before.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub outcomes: Vec<f64>,
 }
 
 impl ShardStats {
@@ -97,6 +101,23 @@ impl ShardStats {
         self.paper_score += o.paper_score;
         self.xent += o.xent;
         self.loss += o.loss;
+        if self.outcomes.len() < o.outcomes.len() {
+            self.outcomes.resize(o.outcomes.len(), 0.0);
+        }
+        self.outcomes
+            .iter_mut()
+            .zip(&o.outcomes)
+            .for_each(|(a, b)| *a += b);
+    }
+
+    /// The mean of every outcome value per episode, by name.
+    pub fn outcome_means(&self, names: &[&str]) -> std::collections::BTreeMap<String, f64> {
+        let n = self.episodes.max(1) as f64;
+        names
+            .iter()
+            .zip(&self.outcomes)
+            .map(|(k, v)| (k.to_string(), v / n))
+            .collect()
     }
 }
 
@@ -696,7 +717,11 @@ fn step_envs(
 fn episode_totals(envs: &[Box<dyn Env>], traj: &mut Trajectory, d: Dims, stats: &mut ShardStats) {
     let j_slots = d.j_slots;
     traj.terminal.resize(d.n_ep * j_slots, 0.0);
+    stats
+        .outcomes
+        .resize(envs.first().map_or(0, |e| e.outcome_names().len()), 0.0);
     for (e, env) in envs.iter().enumerate() {
+        env.add_outcomes(&mut stats.outcomes);
         env.terminal_rewards(&mut traj.terminal[e * j_slots..(e + 1) * j_slots]);
         stats.successes += env.success() as usize;
         stats.score += env.score();

@@ -15,6 +15,7 @@ use rand::SeedableRng;
 use rand::rngs::SmallRng;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Instant;
 use thiserror::Error;
@@ -62,6 +63,10 @@ pub struct EpochMetrics {
     /// Wall time of this epoch and of the run so far, seconds.
     pub epoch_s: f64,
     pub wall_s: f64,
+    /// The task's own outcomes, mean per episode, by name (combat: `win`, `draw`, `loss`
+    /// rates and `enemy_health` left); absent for tasks without any and in older files.
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub outcomes: BTreeMap<String, f64>,
 }
 
 /// Result of evaluating a policy on fresh episodes.
@@ -77,6 +82,9 @@ pub struct EvalReport {
     pub paper_score: f64,
     pub hardness: f64,
     pub curriculum_value: Option<f64>,
+    /// The task's own outcomes, mean per episode, by name (see [`EpochMetrics::outcomes`]).
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub outcomes: BTreeMap<String, f64>,
 }
 
 /// The Wilson score interval for k successes in n trials, at z = 1.96.
@@ -469,6 +477,7 @@ impl Trainer {
             agent_steps_per_s: total.agent_steps as f64 / dt,
             epoch_s: dt,
             wall_s: self.wall_s,
+            outcomes: total.outcome_means(self.outcome_names()),
         }))
     }
 
@@ -539,7 +548,16 @@ impl Trainer {
             paper_score: total.paper_score / n,
             hardness,
             curriculum_value: cv,
+            outcomes: total.outcome_means(self.outcome_names()),
         }
+    }
+
+    /// The names of the task's own outcome values ([`Env::outcome_names`]).
+    pub fn outcome_names(&self) -> &'static [&'static str] {
+        self.shards
+            .first()
+            .and_then(|s| s.envs.first())
+            .map_or(&[], |e| e.outcome_names())
     }
 
     /// State to checkpoint besides the parameters and optimiser tensors.

@@ -48,6 +48,23 @@ impl Env for Combat {
         self.outcome() == Outcome::Win
     }
 
+    /// The paper's Table 3 reports the win rate; beside it, the rates of a draw (a time-out
+    /// included, as the paper counts it) and of a loss, and the bots' health left.
+    fn outcome_names(&self) -> &'static [&'static str] {
+        &["win", "draw", "loss", "enemy_health"]
+    }
+
+    fn add_outcomes(&self, sums: &mut [f64]) {
+        let o = self.outcome();
+        let values = [
+            (o == Outcome::Win) as u8 as f64,
+            matches!(o, Outcome::Draw | Outcome::TimeOut | Outcome::Running) as u8 as f64,
+            (o == Outcome::Loss) as u8 as f64,
+            self.health(super::Team::Bots) as f64,
+        ];
+        sums.iter_mut().zip(values).for_each(|(s, v)| *s += v);
+    }
+
     fn view(&self) -> &dyn EnvView {
         self
     }
