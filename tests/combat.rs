@@ -204,3 +204,77 @@ fn tasks_without_outcomes_write_none_and_old_metrics_load() {
     .unwrap();
     assert!(old.outcomes.is_empty());
 }
+
+#[test]
+fn the_analysis_tables_c_and_h_by_what_the_marine_did_and_its_health() {
+    use commnet::analysis::cluster::ClusterChoice;
+    use commnet::analysis::combat::{ACTS, act_of};
+    use commnet::analysis::record::record_episodes;
+    use commnet::analysis::{AnalyzeOptions, analyze};
+    let t = Trainer::new(small(2), 1).unwrap();
+    let opts = AnalyzeOptions {
+        episodes: Some(12),
+        clusters: ClusterChoice::Fixed { k: 3 },
+        probe_episodes: 0,
+        ..AnalyzeOptions::default()
+    };
+    let file = analyze(&t, "r", &opts).unwrap();
+    assert!(file.traffic.is_none() && file.levers.is_none());
+    let c = file.combat.as_ref().unwrap();
+    let st = &c.main;
+    // Every marine in play at every step is one sample, labelled as recorded.
+    let recs = record_episodes(&t, 12, opts.eval_seed, 1.0, &[]).episodes;
+    let mut n = 0;
+    for s in &st.samples {
+        let f = &recs[s.episode as usize].frames[s.t as usize];
+        let a = f.agents.iter().find(|a| a.slot == s.slot as usize).unwrap();
+        assert!(a.alive);
+        assert_eq!(s.act, Some(act_of(a.action[0])));
+        let hp = &a.columns.iter().find(|(k, _)| k == "hp").unwrap().1;
+        assert_eq!(
+            s.health.map(|h| h.to_string()).as_deref(),
+            Some(hp.as_str())
+        );
+        assert_eq!(
+            s.braked,
+            a.action[0] >= 5,
+            "the shots are the marked action"
+        );
+        n += 1;
+    }
+    let alive: usize = recs
+        .iter()
+        .flat_map(|r| &r.frames)
+        .flat_map(|f| &f.agents)
+        .filter(|a| a.alive)
+        .count();
+    assert_eq!(n, alive);
+    // The tables partition the samples, and only the shoot row shoots.
+    let names: Vec<&str> = c.by_act.iter().map(|r| r.group.as_str()).collect();
+    assert_eq!(names, ACTS);
+    assert_eq!(c.by_act.iter().map(|r| r.samples).sum::<usize>(), n);
+    assert_eq!(c.by_health.iter().map(|r| r.samples).sum::<usize>(), n);
+    assert_eq!((c.by_act[0].shoot_rate, c.by_act[1].shoot_rate), (0.0, 0.0));
+    assert_eq!(c.by_act[2].shoot_rate, 1.0);
+    for r in c.by_act.iter().chain(&c.by_health) {
+        assert_eq!(r.per_cluster.iter().sum::<u32>() as usize, r.samples);
+    }
+    assert!(
+        c.by_health
+            .iter()
+            .all(|r| ["hp 3", "hp 2", "hp 1"].contains(&r.group.as_str()))
+    );
+    // Saved and read back, with combat's CSV tables beside it.
+    let dir = tempfile::tempdir().unwrap();
+    let path = file.save(dir.path()).unwrap();
+    let back = commnet::analysis::AnalysisFile::load(&path).unwrap();
+    let b = back.combat.as_ref().unwrap();
+    assert_eq!((&b.by_act, &b.by_health), (&c.by_act, &c.by_health));
+    assert_eq!(b.main.samples, st.samples);
+    assert!(dir.path().join("combat_groups.csv").exists());
+    let text = commnet::analysis::summary::summary(&file);
+    assert!(
+        text.contains("by action:") && text.contains("by health:"),
+        "{text}"
+    );
+}

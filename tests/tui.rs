@@ -238,6 +238,7 @@ fn synthetic_analysis() -> commnet::analysis::AnalysisFile {
                         messages: vec![m],
                         comm_norm: 0.0,
                         hears: (0..3).filter(|&o| o != s).collect(),
+                        columns: Vec::new(),
                     }
                 })
                 .collect();
@@ -297,6 +298,7 @@ fn synthetic_analysis() -> commnet::analysis::AnalysisFile {
             probe_note: Some("skipped".into()),
         }),
         levers: None,
+        combat: None,
     }
 }
 

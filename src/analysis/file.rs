@@ -20,6 +20,7 @@
 //! `probe_samples.csv`, `clusters.csv`, `cells.csv`, `pca.csv`, `levers.csv`.
 
 use super::cluster::ClusterChoice;
+use super::combat::CombatAnalysis;
 use super::levers::LeverStudy;
 use super::study::Study;
 use crate::runs::atomic_write;
@@ -85,6 +86,9 @@ pub struct AnalysisFile {
     pub settings: AnalysisSettings,
     pub traffic: Option<TrafficAnalysis>,
     pub levers: Option<LeverStudy>,
+    /// Combat runs: the study with combat's labels and its tables.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub combat: Option<CombatAnalysis>,
 }
 
 /// Where a run's analysis lives.
@@ -134,40 +138,43 @@ impl AnalysisFile {
 
     /// Internal consistency the views rely on (indices in range).
     fn check(&self) -> Result<(), String> {
-        if let Some(t) = &self.traffic {
-            for st in std::iter::once(&t.main).chain(t.probe.as_ref()) {
-                let cells = st.heat.rows * st.heat.cols;
-                if st.heat.visits.len() != cells
-                    || st.heat.brakes.len() != cells
-                    || st.heat.mean_norm.len() != cells
-                {
-                    return Err(format!(
-                        "{}: cell maps do not match {}x{}",
-                        st.label, st.heat.rows, st.heat.cols
-                    ));
-                }
-                if st.clusters.len() != st.clustering.k {
-                    return Err(format!(
-                        "{}: {} cluster summaries for k = {}",
-                        st.label,
-                        st.clusters.len(),
-                        st.clustering.k
-                    ));
-                }
-                if let Some(s) = st
-                    .samples
-                    .iter()
-                    .find(|s| s.cluster as usize >= st.clustering.k)
-                {
-                    return Err(format!(
-                        "{}: sample in cluster {} of {}",
-                        st.label, s.cluster, st.clustering.k
-                    ));
-                }
+        let studies = self
+            .traffic
+            .iter()
+            .flat_map(|t| std::iter::once(&t.main).chain(&t.probe))
+            .chain(self.combat.as_ref().map(|c| &c.main));
+        for st in studies {
+            let cells = st.heat.rows * st.heat.cols;
+            if st.heat.visits.len() != cells
+                || st.heat.brakes.len() != cells
+                || st.heat.mean_norm.len() != cells
+            {
+                return Err(format!(
+                    "{}: cell maps do not match {}x{}",
+                    st.label, st.heat.rows, st.heat.cols
+                ));
+            }
+            if st.clusters.len() != st.clustering.k {
+                return Err(format!(
+                    "{}: {} cluster summaries for k = {}",
+                    st.label,
+                    st.clusters.len(),
+                    st.clustering.k
+                ));
+            }
+            if let Some(s) = st
+                .samples
+                .iter()
+                .find(|s| s.cluster as usize >= st.clustering.k)
+            {
+                return Err(format!(
+                    "{}: sample in cluster {} of {}",
+                    st.label, s.cluster, st.clustering.k
+                ));
             }
         }
-        if self.traffic.is_none() && self.levers.is_none() {
-            return Err("neither a traffic nor a lever analysis".into());
+        if self.traffic.is_none() && self.levers.is_none() && self.combat.is_none() {
+            return Err("neither a traffic, a lever nor a combat analysis".into());
         }
         Ok(())
     }
@@ -326,6 +333,76 @@ impl AnalysisFile {
                     i + 1,
                     l.pca.method
                 );
+            }
+        }
+        if let Some(c) = &self.combat {
+            let mut s = String::from(
+                "episode,t,slot,row,col,act,health,shot,comm_norm,hidden_norm,comm_pc1,comm_pc2,comm_pc3,hidden_pc1,hidden_pc2,hidden_pc3,cluster\n",
+            );
+            for x in &c.main.samples {
+                let act = x.act.and_then(|a| super::combat::ACTS.get(a as usize));
+                let _ = writeln!(
+                    s,
+                    "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
+                    x.episode,
+                    x.t,
+                    x.slot,
+                    x.row,
+                    x.col,
+                    act.copied().unwrap_or(""),
+                    x.health.unwrap_or(0),
+                    x.braked as u8,
+                    x.comm_norm,
+                    x.hidden_norm,
+                    x.comm[0],
+                    x.comm[1],
+                    x.comm[2],
+                    x.hidden[0],
+                    x.hidden[1],
+                    x.hidden[2],
+                    x.cluster
+                );
+            }
+            out.push(("combat_samples.csv".into(), s));
+            let mut t = String::from(
+                "table,group,samples,share,mean_comm_norm,mean_hidden_norm,comm_pc1,comm_pc2,hidden_pc1,hidden_pc2,shoot_rate,per_cluster\n",
+            );
+            for (table, rows) in [("act", &c.by_act), ("health", &c.by_health)] {
+                for r in rows {
+                    let per: Vec<String> = r.per_cluster.iter().map(|n| n.to_string()).collect();
+                    let _ = writeln!(
+                        t,
+                        "{table},{},{},{},{},{},{},{},{},{},{},{}",
+                        r.group,
+                        r.samples,
+                        r.share,
+                        r.mean_comm_norm,
+                        r.mean_hidden_norm,
+                        r.comm_centre[0],
+                        r.comm_centre[1],
+                        r.hidden_centre[0],
+                        r.hidden_centre[1],
+                        r.shoot_rate,
+                        per.join(" ")
+                    );
+                }
+            }
+            out.push(("combat_groups.csv".into(), t));
+            for (space, p) in [("comm", &c.main.comm_pca), ("hidden", &c.main.hidden_pca)] {
+                for (i, (v, r)) in p
+                    .explained_variance
+                    .iter()
+                    .zip(&p.explained_ratio)
+                    .enumerate()
+                {
+                    let _ = writeln!(
+                        pca_csv,
+                        "{},{space},{},{v},{r},{:?}",
+                        c.main.label,
+                        i + 1,
+                        p.method
+                    );
+                }
             }
         }
         out.push(("pca.csv".into(), pca_csv));

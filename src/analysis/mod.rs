@@ -3,6 +3,7 @@
 //! states, the two-car probe, per-cell maps, the lever ID ordering; saved with the run.
 
 pub mod cluster;
+pub mod combat;
 pub mod file;
 pub mod levers;
 pub mod pca;

@@ -46,6 +46,10 @@ pub struct AgentFrame {
     pub comm_norm: f32,
     /// Slots this agent hears at this step.
     pub hears: Vec<usize>,
+    /// The task's named values of the agent ([`crate::envs::EnvView::columns`]: combat's
+    /// `hp`, `cd`, `target`); absent for tasks without any.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub columns: Vec<(String, String)>,
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -287,6 +291,15 @@ pub fn record_episodes(
                         messages,
                         comm_norm,
                         hears,
+                        columns: if v.alive[c] {
+                            env.view()
+                                .columns(slot)
+                                .into_iter()
+                                .map(|(k, v)| (k.to_string(), v))
+                                .collect()
+                        } else {
+                            Vec::new()
+                        },
                     });
                 }
                 rec.frames.push(f);

@@ -1,13 +1,15 @@
 //! `commnet analyze`: play episodes with a trained policy, record them, and build the
-//! [`AnalysisFile`] (traffic: main study and two-car probe; levers: the Fig. 4 study).
+//! [`AnalysisFile`] (traffic: main study and two-car probe; levers: the Fig. 4 study; combat:
+//! the study with combat's labels and its tables).
 
 use super::cluster::ClusterChoice;
+use super::combat::{COMBAT_LABELS, CombatAnalysis};
 use super::file::{
     ANALYSIS_FORMAT_VERSION, AnalysisError, AnalysisFile, AnalysisSettings, TrafficAnalysis,
 };
 use super::levers::build_lever_study;
 use super::record::{EpisodeRecord, record_episodes};
-use super::study::{Fit, Study, build_study};
+use super::study::{Fit, Study, build_study, build_study_with};
 use crate::envs::Scene;
 use crate::train::Trainer;
 use crate::train::config::TaskConfig;
@@ -111,6 +113,31 @@ fn describe_model(tr: &Trainer) -> String {
     )
 }
 
+/// The message c~ is taken from: `--hop`, or the last one the model sends; an error when it
+/// sends none or fewer.
+fn pick_hop(recs: &[EpisodeRecord], hop: Option<usize>, model: &str) -> Result<usize, String> {
+    let sent = recs
+        .iter()
+        .flat_map(|r| &r.frames)
+        .flat_map(|f| &f.agents)
+        .map(|a| a.messages.len())
+        .max()
+        .unwrap_or(0);
+    if sent == 0 {
+        return Err(format!(
+            "this model ({model}) sends no communication vectors to analyse"
+        ));
+    }
+    let hop = hop.unwrap_or(sent - 1);
+    if hop >= sent {
+        return Err(format!(
+            "--hop {hop}: the model sends {sent} message(s) per step (hops 0..={})",
+            sent - 1
+        ));
+    }
+    Ok(hop)
+}
+
 /// Analyse the trainer's current policy.
 pub fn analyze(
     tr: &Trainer,
@@ -135,12 +162,35 @@ pub fn analyze(
         },
         traffic: None,
         levers: None,
+        combat: None,
     };
     match &tr.cfg.task {
-        TaskConfig::Combat(_) => {
-            return Err(err(
-                "the communication analysis covers the levers and traffic tasks only".into(),
-            ));
+        TaskConfig::Combat(cc) => {
+            if opts.agents.is_some() {
+                return Err(err("--agents applies to the traffic junction only".into()));
+            }
+            let n = opts.episodes.unwrap_or(100);
+            file.settings.episodes = n;
+            let recs = record_episodes(tr, n, opts.eval_seed, opts.hardness, &[]).episodes;
+            let hop = pick_hop(&recs, opts.hop, &file.model).map_err(err)?;
+            file.settings.hop = hop;
+            let model = &tr.model;
+            let cv = |i: usize, m: &[f32]| model.communication_vector(i, m);
+            let main = build_study_with(
+                COMBAT_LABELS,
+                &format!("combat ({} a side)", cc.agents),
+                cc.agents,
+                &recs,
+                (cc.size, cc.size),
+                hop,
+                &cv,
+                Fit::New {
+                    clusters: opts.clusters,
+                    seed: opts.seed,
+                },
+            )
+            .map_err(err)?;
+            file.combat = Some(CombatAnalysis::new(main));
         }
         TaskConfig::Levers(_) => {
             if opts.agents.is_some() {
@@ -171,26 +221,7 @@ pub fn analyze(
             };
             let rec = record_episodes(player, n, opts.eval_seed, opts.hardness, &[]);
             let recs = rec.episodes;
-            let sent = recs
-                .iter()
-                .flat_map(|r| &r.frames)
-                .flat_map(|f| &f.agents)
-                .map(|a| a.messages.len())
-                .max()
-                .unwrap_or(0);
-            if sent == 0 {
-                return Err(err(format!(
-                    "this model ({}) sends no communication vectors to analyse",
-                    file.model
-                )));
-            }
-            let hop = opts.hop.unwrap_or(sent - 1);
-            if hop >= sent {
-                return Err(err(format!(
-                    "--hop {hop}: the model sends {sent} message(s) per step (hops 0..={})",
-                    sent - 1
-                )));
-            }
+            let hop = pick_hop(&recs, opts.hop, &file.model).map_err(err)?;
             file.settings.hop = hop;
             let (map, dims) = layout(&rec.scene, &recs[0]);
             let model = &tr.model;

@@ -14,7 +14,7 @@
 
 use super::cluster::{ClusterChoice, Clustering, cluster};
 use super::pca::{Points, Projection, pca};
-use super::record::EpisodeRecord;
+use super::record::{AgentFrame, EpisodeRecord};
 use serde::{Deserialize, Serialize};
 
 /// A vector counts as near-silent when its norm is below this fraction of the largest norm of
@@ -61,7 +61,40 @@ pub struct Sample {
     pub hidden: [f32; 3],
     #[serde(rename = "k")]
     pub cluster: u16,
+    /// What the emitter did (combat: an index into [`Labels::acts`]); absent for traffic.
+    #[serde(rename = "a", default, skip_serializing_if = "Option::is_none")]
+    pub act: Option<u8>,
+    /// The emitter's health (combat); absent for traffic.
+    #[serde(rename = "h", default, skip_serializing_if = "Option::is_none")]
+    pub health: Option<i8>,
 }
+
+/// A recorded agent's kind of action and health.
+pub type EmitterLabel = fn(&AgentFrame) -> (u8, i8);
+
+/// How a study reads a recorded agent: which action its braking fields count, and, for tasks
+/// that label emitters further, what kind of action the emitter took and its health.
+#[derive(Clone, Copy)]
+pub struct Labels {
+    /// The action counted by a sample's `b`, `ob`, `lb` and the braking maps (traffic: brake;
+    /// combat: any shot).
+    pub marked: fn(u32) -> bool,
+    /// An emitter's kind of action (an index into `acts`) and health.
+    pub emitter: Option<EmitterLabel>,
+    /// Names of the kinds of action `emitter` returns.
+    pub acts: &'static [&'static str],
+}
+
+fn is_brake(a: u32) -> bool {
+    a == BRAKE
+}
+
+/// The traffic junction's reading: the braking action, no further labels.
+pub const TRAFFIC_LABELS: Labels = Labels {
+    marked: is_brake,
+    emitter: None,
+    acts: &[],
+};
 
 /// A grid cell and a count.
 #[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -190,6 +223,7 @@ fn gather(
     records: &[EpisodeRecord],
     hop: usize,
     comm_vector: &CommVectorFn<'_>,
+    labels: Labels,
 ) -> Result<Gathered, String> {
     let mut g = Gathered {
         comm: Points::new(0),
@@ -203,7 +237,7 @@ fn gather(
             let braking: Vec<(usize, (i32, i32))> = f
                 .agents
                 .iter()
-                .filter(|a| a.alive && a.action.first() == Some(&BRAKE))
+                .filter(|a| a.alive && a.action.first().is_some_and(|&x| (labels.marked)(x)))
                 .filter_map(|a| a.pos.map(|p| (a.slot, p)))
                 .collect();
             for a in f.agents.iter().filter(|a| a.alive) {
@@ -226,7 +260,9 @@ fn gather(
                 }
                 g.comm.push(&c);
                 g.hidden.push(&a.hidden);
-                let listeners: Vec<&super::record::AgentFrame> = f
+                let marked = |b: &AgentFrame| b.action.first().is_some_and(|&x| (labels.marked)(x));
+                let (act, health) = labels.emitter.map(|e| e(a)).unzip();
+                let listeners: Vec<&AgentFrame> = f
                     .agents
                     .iter()
                     .filter(|b| b.alive && b.slot != a.slot && b.hears.contains(&a.slot))
@@ -242,18 +278,17 @@ fn gather(
                     slot: a.slot as u16,
                     row: pos.0 as i16,
                     col: pos.1 as i16,
-                    braked: a.action.first() == Some(&BRAKE),
+                    braked: marked(a),
                     other_braked: !others.is_empty(),
                     listeners: listeners.len() as u16,
-                    listener_brakes: listeners
-                        .iter()
-                        .filter(|b| b.action.first() == Some(&BRAKE))
-                        .count() as u16,
+                    listener_brakes: listeners.iter().filter(|b| marked(b)).count() as u16,
                     comm_norm: norm(&c),
                     hidden_norm: norm(&a.hidden),
                     comm: [0.0; 3],
                     hidden: [0.0; 3],
                     cluster: 0,
+                    act,
+                    health,
                 });
                 g.other_brake_cells.push(others);
             }
@@ -297,12 +332,37 @@ pub fn build_study(
     label: &str,
     n_max: usize,
     records: &[EpisodeRecord],
+    dims: (usize, usize),
+    hop: usize,
+    comm_vector: &CommVectorFn<'_>,
+    fit: Fit<'_>,
+) -> Result<Study, String> {
+    build_study_with(
+        TRAFFIC_LABELS,
+        label,
+        n_max,
+        records,
+        dims,
+        hop,
+        comm_vector,
+        fit,
+    )
+}
+
+/// [`build_study`] for any task: `labels` says which action the braking fields count and how
+/// emitters are labelled (combat: [`crate::analysis::combat::COMBAT_LABELS`]).
+#[allow(clippy::too_many_arguments)]
+pub fn build_study_with(
+    labels: Labels,
+    label: &str,
+    n_max: usize,
+    records: &[EpisodeRecord],
     (rows, cols): (usize, usize),
     hop: usize,
     comm_vector: &CommVectorFn<'_>,
     fit: Fit<'_>,
 ) -> Result<Study, String> {
-    let mut g = gather(records, hop, comm_vector)?;
+    let mut g = gather(records, hop, comm_vector, labels)?;
     if g.samples.is_empty() {
         return Err(format!(
             "{label}: no communication vectors in {} episode(s) (the model sends none on hop {hop}, or no car appeared)",
@@ -507,6 +567,7 @@ mod tests {
             messages: vec![msg],
             comm_norm: 0.0,
             hears,
+            columns: Vec::new(),
         }
     }
 

@@ -107,6 +107,37 @@ pub fn summary(a: &AnalysisFile) -> String {
             _ => {}
         }
     }
+    if let Some(c) = &a.combat {
+        study_text(&mut out, &c.main);
+        let _ = writeln!(
+            out,
+            "  (combat: the braking columns count shots: emitter shot, another marine shot, listeners shot)"
+        );
+        for (title, rows) in [("by action", &c.by_act), ("by health", &c.by_health)] {
+            let _ = writeln!(out, "  {title}:");
+            for r in rows {
+                let mix: Vec<String> = r
+                    .per_cluster
+                    .iter()
+                    .enumerate()
+                    .map(|(k, n)| format!("{}:{n}", cluster_letter(k)))
+                    .collect();
+                let _ = writeln!(
+                    out,
+                    "    {:<6} {:>6} samples ({:5.1}%)  |c~| {:6.3}  |h| {:6.3}  c~ at ({:+.2}, {:+.2})  shoots {:5.1}%  clusters {}",
+                    r.group,
+                    r.samples,
+                    r.share * 100.0,
+                    r.mean_comm_norm,
+                    r.mean_hidden_norm,
+                    r.comm_centre[0],
+                    r.comm_centre[1],
+                    r.shoot_rate * 100.0,
+                    mix.join(" ")
+                );
+            }
+        }
+    }
     if let Some(l) = &a.levers {
         let rho = |v: &[f64]| {
             v.iter()

@@ -106,4 +106,9 @@ pub trait EnvView {
     fn render(&self) -> TextGrid;
     /// A short description of a slot's agent (traffic: its route; levers: its ID).
     fn describe(&self, slot: usize) -> String;
+    /// Named values of a slot's agent for the agent table beside the map, in column order
+    /// (combat: health, cooldown, target); none by default.
+    fn columns(&self, _slot: usize) -> Vec<(&'static str, String)> {
+        Vec::new()
+    }
 }

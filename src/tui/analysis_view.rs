@@ -1,6 +1,7 @@
 //! State of the Analysis view: a saved analysis (or the error that stopped it loading), the
 //! selected cluster and study, and the per-cluster point lists the scatter plots draw, built
-//! once on load so a frame only paints.
+//! once on load so a frame only paints. A combat analysis groups its points by what the emitter
+//! did (move, stay, shoot) instead of by cluster.
 
 use crate::analysis::study::Study;
 use crate::analysis::{AnalysisFile, analysis_path};
@@ -67,10 +68,19 @@ fn bounds(pts: impl Iterator<Item = [f32; 3]>) -> [(f64, f64); 3] {
 }
 
 impl ScatterPoints {
-    /// Points of `st`, on the axes fitted to `axes_of` (the probe is drawn in the main
-    /// study's frame, so its points land where Fig. 3's clusters are).
+    /// Points of `st` by c~ cluster, on the axes fitted to `axes_of` (the probe is drawn in
+    /// the main study's frame, so its points land where Fig. 3's clusters are).
     fn new(st: &Study, axes_of: &Study) -> ScatterPoints {
-        let k = st.clustering.k;
+        ScatterPoints::grouped(st, axes_of, st.clustering.k, |x| x.cluster as usize)
+    }
+
+    /// Points of `st` in `k` groups given by `group_of` (combat: what the emitter did).
+    fn grouped(
+        st: &Study,
+        axes_of: &Study,
+        k: usize,
+        group_of: impl Fn(&crate::analysis::study::Sample) -> usize,
+    ) -> ScatterPoints {
         let mut s = ScatterPoints {
             comm: vec![Vec::new(); k],
             hidden: vec![Vec::new(); k],
@@ -81,7 +91,7 @@ impl ScatterPoints {
             emitted: vec![vec![0; st.heat.rows * st.heat.cols]; k + 1],
         };
         for x in &st.samples {
-            let c = (x.cluster as usize).min(k.saturating_sub(1));
+            let c = group_of(x).min(k.saturating_sub(1));
             if let Some(i) = st.heat.index(x.row, x.col) {
                 s.emitted[c][i] += 1;
                 s.emitted[k][i] += 1;
@@ -146,6 +156,12 @@ impl AnalysisView {
                 v.main_points = Some(ScatterPoints::new(&t.main, &t.main));
                 v.probe_points = t.probe.as_ref().map(|p| ScatterPoints::new(p, &t.main));
             }
+            if let Some(c) = &f.combat {
+                let k = crate::analysis::combat::ACTS.len();
+                v.main_points = Some(ScatterPoints::grouped(&c.main, &c.main, k, |x| {
+                    x.act.map_or(1, |a| a as usize)
+                }));
+            }
             if let Some(l) = &f.levers {
                 let max_id = l.samples.iter().map(|s| s.id).max().unwrap_or(1).max(1);
                 let mut by_band = vec![Vec::new(); LEVER_BANDS];
@@ -169,7 +185,11 @@ impl AnalysisView {
 
     /// The study on screen (main, or the probe when toggled and present).
     pub fn study(&self) -> Option<&Study> {
-        let t = self.file.as_ref().ok()?.traffic.as_ref()?;
+        let file = self.file.as_ref().ok()?;
+        if let Some(c) = &file.combat {
+            return Some(&c.main);
+        }
+        let t = file.traffic.as_ref()?;
         if self.probe {
             t.probe.as_ref().or(Some(&t.main))
         } else {
@@ -185,11 +205,12 @@ impl AnalysisView {
         }
     }
 
+    /// Groups the points are drawn in: c~ clusters, or combat's kinds of action.
     fn k(&self) -> usize {
-        self.study().map_or(0, |s| s.clustering.k)
+        self.points().map_or(0, |p| p.comm.len())
     }
 
-    /// Step the cluster selection: all -> A -> B -> ... -> all.
+    /// Step the group selection (cluster, or combat's kind of action): all -> A -> B -> ... -> all.
     pub fn select(&mut self, delta: i32) {
         let k = self.k();
         if k == 0 {

@@ -94,6 +94,22 @@ impl Combat {
         g
     }
 
+    /// A unit's health, cooldown and target (the nearest enemy with health left, `B2@1` for
+    /// bot 2 at distance 1), the agent table's columns; nothing for a unit out of play.
+    pub fn unit_columns(&self, unit: usize) -> Vec<(&'static str, String)> {
+        let Some(u) = self.units().get(unit).filter(|u| !u.killed) else {
+            return Vec::new();
+        };
+        let target = self
+            .nearest_enemy(unit, |_| true)
+            .map_or("-".into(), |(e, d)| format!("{}@{d}", self.unit_label(e)));
+        vec![
+            ("hp", u.hp.to_string()),
+            ("cd", u.cooldown.to_string()),
+            ("target", target),
+        ]
+    }
+
     /// One slot's marine in words: label, health, cooldown and cell, or that it is down.
     pub fn describe_unit(&self, unit: usize) -> String {
         let Some(u) = self.units().get(unit) else {

@@ -93,4 +93,10 @@ impl EnvView for Combat {
     fn describe(&self, slot: usize) -> String {
         self.describe_unit(slot)
     }
+
+    /// `hp` and `cd` of the slot's marine and its `target`: the nearest enemy with health left
+    /// and its distance, `B2@1` (in range at 1).
+    fn columns(&self, slot: usize) -> Vec<(&'static str, String)> {
+        self.unit_columns(slot)
+    }
 }

@@ -498,7 +498,11 @@ impl Combat {
     }
 
     /// The nearest enemy of `b` with health left that passes `keep`, ties to the lowest index.
-    fn nearest_enemy(&self, b: usize, keep: impl Fn(usize) -> bool) -> Option<(usize, i32)> {
+    pub(crate) fn nearest_enemy(
+        &self,
+        b: usize,
+        keep: impl Fn(usize) -> bool,
+    ) -> Option<(usize, i32)> {
         let cell = self.units[b].cell;
         let enemies = match self.team_of(b) {
             Team::Bots => self.team_units(Team::Model),

@@ -80,7 +80,7 @@ pub fn render(app: &App, f: &mut Frame, area: Rect) {
             return;
         }
     };
-    if file.traffic.is_some() {
+    if file.traffic.is_some() || file.combat.is_some() {
         traffic(v, f, area);
     } else if let Some(l) = &file.levers {
         levers(v, l, f, area);
@@ -132,7 +132,7 @@ fn traffic(v: &AnalysisView, f: &mut Frame, area: Rect) {
         _ => theme::cluster(c),
     };
     // Dimmed clusters first, so the highlighted one is drawn on top.
-    let mut order: Vec<usize> = (0..st.clustering.k).filter(|&c| Some(c) != sel).collect();
+    let mut order: Vec<usize> = (0..pts.comm.len()).filter(|&c| Some(c) != sel).collect();
     order.extend(sel);
     let y = if v.pc3 { 2 } else { 1 };
     let (cs, hs) = if v.pc3 {
@@ -163,7 +163,10 @@ fn traffic(v: &AnalysisView, f: &mut Frame, area: Rect) {
     let map_w = (st.heat.cols as u16 * 2 + 2).max(30);
     let [table_area, map_area] =
         Layout::horizontal([Constraint::Min(40), Constraint::Length(map_w)]).areas(lower);
-    cluster_table(v, st, f, table_area);
+    match v.file.as_ref().ok().and_then(|x| x.combat.as_ref()) {
+        Some(c) => combat_table(v, c, f, table_area),
+        None => cluster_table(v, st, f, table_area),
+    }
     heat_map(v, st, f, map_area);
 }
 
@@ -270,6 +273,81 @@ fn cluster_table(v: &AnalysisView, st: &Study, f: &mut Frame, area: Rect) {
     f.render_widget(Paragraph::new(note).wrap(Wrap { trim: true }), note_area);
 }
 
+/// Combat's tables: the samples by what the emitter did (the scatter plots' colours) and by
+/// its health, with their spread over the c~ clusters.
+fn combat_table(
+    v: &AnalysisView,
+    c: &crate::analysis::combat::CombatAnalysis,
+    f: &mut Frame,
+    area: Rect,
+) {
+    let st = &c.main;
+    let k = st.clustering.k;
+    let mut head = vec!["".to_string(), "n".into(), "share".into(), "|c~|".into()];
+    head.extend(["|h|".into(), "shoots".into()]);
+    head.extend((0..k).map(|i| cluster_letter(i).to_string()));
+    let line = |r: &crate::analysis::combat::GroupRow| {
+        let mut cells = vec![
+            r.group.clone(),
+            r.samples.to_string(),
+            pct(r.share),
+            format!("{:.2}", r.mean_comm_norm),
+            format!("{:.2}", r.mean_hidden_norm),
+            pct(r.shoot_rate),
+        ];
+        cells.extend(
+            r.per_cluster
+                .iter()
+                .map(|&n| pct(n as f32 / r.samples.max(1) as f32)),
+        );
+        Row::new(cells)
+    };
+    let mut rows: Vec<Row> = c
+        .by_act
+        .iter()
+        .enumerate()
+        .map(|(i, r)| {
+            line(r).style(if v.cluster == Some(i) {
+                theme::SELECTED
+            } else {
+                Style::new().fg(theme::cluster(i))
+            })
+        })
+        .collect();
+    rows.extend(c.by_health.iter().map(|r| line(r).style(theme::DIM)));
+    let mut widths = vec![
+        Constraint::Length(6),
+        Constraint::Length(6),
+        Constraint::Length(6),
+        Constraint::Length(6),
+        Constraint::Length(6),
+        Constraint::Length(7),
+    ];
+    widths.extend((0..k).map(|_| Constraint::Length(4)));
+    let [t_area, note_area] =
+        Layout::vertical([Constraint::Min(3), Constraint::Length(2)]).areas(area);
+    f.render_widget(
+        Table::new(rows, widths)
+            .header(Row::new(head).style(theme::TITLE))
+            .block(Block::default().borders(Borders::ALL).title(format!(
+                " {}: {}, {} samples, k = {} ",
+                v.run,
+                st.label,
+                st.samples.len(),
+                k
+            ))),
+        t_area,
+    );
+    f.render_widget(
+        Paragraph::new(Line::styled(
+            "points coloured by what the emitter did; A.. share of the row in each c~ cluster",
+            theme::DIM,
+        ))
+        .wrap(Wrap { trim: true }),
+        note_area,
+    );
+}
+
 /// Shade from `lo` (dark) to the colour `hi` by `a` in [0, 1].
 fn shade(hi: (u8, u8, u8), a: f32) -> Color {
     let a = a.clamp(0.0, 1.0);
@@ -291,9 +369,10 @@ fn heat_map(v: &AnalysisView, st: &Study, f: &mut Frame, area: Rect) {
     let hi = match v.map {
         MapKind::Emitted => {
             let chosen = v.cluster;
-            let counts = v
-                .points()
-                .and_then(|p| p.emitted.get(chosen.unwrap_or(st.clustering.k)));
+            let counts = v.points().and_then(|p| {
+                p.emitted
+                    .get(chosen.unwrap_or(p.emitted.len().saturating_sub(1)))
+            });
             for (val, &n) in vals.iter_mut().zip(counts.into_iter().flatten()) {
                 if n > 0 {
                     *val = Some(n as f32);
@@ -351,9 +430,17 @@ fn heat_map(v: &AnalysisView, st: &Study, f: &mut Frame, area: Rect) {
         "no data".into()
     };
     lines.push(Line::styled(scale, theme::DIM));
+    let combat = v.file.as_ref().is_ok_and(|x| x.combat.is_some());
+    let group = |c: usize| match combat {
+        true => crate::analysis::combat::ACTS
+            .get(c)
+            .map_or(String::new(), |s| s.to_string()),
+        false => cluster_letter(c).to_string(),
+    };
     let what = match (v.map, v.cluster) {
-        (MapKind::Emitted, Some(c)) => format!(" {} {} ", cluster_letter(c), v.map.title()),
+        (MapKind::Emitted, Some(c)) => format!(" {} {} ", group(c), v.map.title()),
         (MapKind::Emitted, None) => " all c~ emitted at ".to_string(),
+        (MapKind::Brakes, _) if combat => " shooting rate per cell ".to_string(),
         (m, _) => format!(" {} ", m.title()),
     };
     f.render_widget(
