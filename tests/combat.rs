@@ -278,3 +278,56 @@ fn the_analysis_tables_c_and_h_by_what_the_marine_did_and_its_health() {
         "{text}"
     );
 }
+
+#[test]
+fn a_recorded_game_re_derives_step_by_step_from_its_first_state() {
+    use commnet::analysis::record::record_episodes;
+    use commnet::envs::combat::Combat;
+    use commnet::train::TaskConfig;
+    // Teams placed close (offsets of 2), so that bots walk, draw and shoot.
+    let cfg = presets::load("combat-commnet-mlp")
+        .unwrap()
+        .with_overrides(&[
+            "train.episodes_per_update=4".into(),
+            "task.dispersion=2".into(),
+            "task.vision=2".into(),
+        ])
+        .unwrap();
+    let TaskConfig::Combat(cc) = &cfg.task else {
+        unreachable!("a combat preset")
+    };
+    let t = Trainer::new(cfg.clone(), 1).unwrap();
+    let rec = record_episodes(&t, 8, 3, 1.0, &[]);
+    let mut g = Combat::new(cc.clone()).unwrap();
+    let (mut steps, mut draws, mut hits) = (0, 0, 0);
+    for ep in &rec.episodes {
+        let first = ep.frames[0].trace.as_ref().unwrap();
+        assert_eq!((first.steps, first.order.len()), (0, 0));
+        for w in ep.frames.windows(2) {
+            let (a, b) = (w[0].trace.as_ref().unwrap(), w[1].trace.as_ref().unwrap());
+            if b.steps == a.steps {
+                continue; // the game was over: the frame repeats
+            }
+            // From the state before, the marines' recorded actions and the step's recorded
+            // order and draws, the env code gives exactly the state after, bots' moves included.
+            g.restore(a).unwrap();
+            let mut actions = vec![4; cc.agents];
+            for ag in w[0].agents.iter().filter(|ag| ag.alive) {
+                actions[ag.slot] = ag.action[0] as usize;
+            }
+            let d: Vec<f64> = b.draws.iter().map(|x| x.1).collect();
+            g.advance_scripted(&actions, &b.order, &d).unwrap();
+            assert_eq!(&g.step_trace(), b, "episode {} step {}", ep.index, a.steps);
+            let mut sorted = b.order.clone();
+            sorted.sort_unstable();
+            assert_eq!(sorted, (0..2 * cc.agents).collect::<Vec<_>>());
+            steps += 1;
+            draws += d.len();
+            hits += b.hits.len();
+        }
+    }
+    assert!(
+        steps > 50 && draws > 20 && hits > 5,
+        "{steps} steps, {draws} draws, {hits} hits"
+    );
+}

@@ -249,6 +249,7 @@ fn synthetic_analysis() -> commnet::analysis::AnalysisFile {
                 colors: vec![],
                 rewards: vec![],
                 agents,
+                trace: None,
             });
         }
         recs.push(EpisodeRecord {

@@ -13,7 +13,12 @@
 //! the step, and one record per agent column: slot, alive, grid position, description (route),
 //! the action probabilities of every head, the action taken, the baseline b(s), the final hidden
 //! state h and the outgoing communication vector of every hop that sends one (C h + b_C for the
-//! linear cell, raw h for LSTM and the deep cell), with its norm.
+//! linear cell, raw h for LSTM and the deep cell), with its norm, and the task's named values
+//! (`columns`: combat's `hp`, `cd`, `target`). Combat frames also hold a `trace`
+//! ([`crate::envs::StepTrace`]): every unit's cell, health, cooldown and alive flag, and what the
+//! step before the frame did (the initiative order, the bots' random draws, every unit's
+//! command, the hits), so each frame's state re-derives from the previous frame's with the
+//! marines' recorded actions.
 //!
 //! Version 1 is version 2 without `scene`; [`EpisodeFile::from_json`] reads it by rebuilding the
 //! geometry from the header's `task`.
@@ -60,6 +65,10 @@ pub struct Frame {
     pub colors: Vec<Vec<u8>>,
     pub rewards: Vec<f32>,
     pub agents: Vec<AgentFrame>,
+    /// Every unit's state and what the step before this frame did (combat: the initiative
+    /// order, the bots' random draws, every unit's command, the hits); absent for other tasks.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub trace: Option<crate::envs::StepTrace>,
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -182,6 +191,7 @@ impl Frame {
             colors,
             rewards: Vec::new(),
             agents: Vec::new(),
+            trace: None,
         }
     }
 
@@ -241,6 +251,7 @@ pub fn record_episodes(
             for (e, rec) in recs.iter_mut().enumerate() {
                 let env = &v.envs[e];
                 let mut f = Frame::with_grid(v.t, &env.view().render());
+                f.trace = env.view().trace();
                 let n_heads = v.out.log_probs.len();
                 let gr = v.heard;
                 for c in 0..v.col_ep.len() {
@@ -312,7 +323,9 @@ pub fn record_episodes(
         }
         let env = &shard.envs[e];
         let t = rec.frames.len();
-        rec.frames.push(Frame::with_grid(t, &env.view().render()));
+        let mut last = Frame::with_grid(t, &env.view().render());
+        last.trace = env.view().trace();
+        rec.frames.push(last);
         rec.success = env.success();
         rec.total_reward = rec
             .frames

@@ -579,6 +579,7 @@ mod tests {
             colors: vec![],
             rewards: vec![],
             agents,
+            trace: None,
         }
     }
 

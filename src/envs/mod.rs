@@ -13,7 +13,7 @@ pub mod levers;
 pub mod render;
 pub mod traffic;
 
-pub use render::{MapGeometry, Scene, TextGrid};
+pub use render::{MapGeometry, Scene, StepTrace, TextGrid, UnitTrace};
 
 /// What a model must know about an environment to control it.
 #[derive(Clone, Debug, PartialEq, Eq)]
@@ -110,5 +110,11 @@ pub trait EnvView {
     /// (combat: health, cooldown, target); none by default.
     fn columns(&self, _slot: usize) -> Vec<(&'static str, String)> {
         Vec::new()
+    }
+    /// Every unit's state and what the last step did, for tasks whose steps are sequential
+    /// turns with random draws (combat); recorded per frame so a recording can be re-derived
+    /// step by step. `None` by default.
+    fn trace(&self) -> Option<StepTrace> {
+        None
     }
 }

@@ -67,6 +67,38 @@ impl MapGeometry {
     }
 }
 
+/// One unit's state in a [`StepTrace`].
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct UnitTrace {
+    /// Map cell (row, column), 1-indexed.
+    pub cell: (i32, i32),
+    pub hp: i32,
+    pub cooldown: u32,
+    /// In play (a unit out of play neither acts, blocks nor is seen).
+    pub alive: bool,
+}
+
+/// The full state of a game of units taking turns and what its last step did: with the
+/// marines' actions, enough to re-derive every step from the one before (combat; see
+/// [`crate::envs::EnvView::trace`]).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct StepTrace {
+    /// Steps played so far.
+    pub steps: usize,
+    /// Every unit now, in unit order.
+    pub units: Vec<UnitTrace>,
+    /// The last step's initiative order (empty before the first step).
+    pub order: Vec<usize>,
+    /// The random numbers drawn in the last step after the order, in draw order, each with
+    /// the unit that drew it (a bot's step: vertical when the draw is below 1 - |dx| / dist).
+    pub draws: Vec<(usize, f64)>,
+    /// What every unit did in the last step, bots included: 0-3 a move (up, down, left,
+    /// right), 4 stay, 5 + k a shot at unit k; `None` for a unit out of play at its turn.
+    pub commands: Vec<Option<usize>>,
+    /// The last step's hits, (shooter, target), in turn order.
+    pub hits: Vec<(usize, usize)>,
+}
+
 /// What a character depicts; front ends choose the actual colours.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Default)]
 pub enum CellStyle {

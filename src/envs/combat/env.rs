@@ -99,4 +99,8 @@ impl EnvView for Combat {
     fn columns(&self, slot: usize) -> Vec<(&'static str, String)> {
         self.unit_columns(slot)
     }
+
+    fn trace(&self) -> Option<crate::envs::StepTrace> {
+        Some(self.step_trace())
+    }
 }

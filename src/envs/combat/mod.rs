@@ -178,6 +178,11 @@ pub struct Combat {
     fixed_order: Option<Vec<usize>>,
     /// What each unit did on the last step (`None`: it was out of play at its turn).
     last: Vec<Option<Command>>,
+    /// The last step's random draws after the order, (unit, value), and its hits.
+    draws: Vec<(usize, f64)>,
+    hits: Vec<(usize, usize)>,
+    /// Draws to use instead of the RNG's, in order (re-deriving a recorded step).
+    scripted_draws: Option<std::collections::VecDeque<f64>>,
 }
 
 impl Combat {
@@ -210,6 +215,9 @@ impl Combat {
             order: (0..n).collect(),
             fixed_order: None,
             last: vec![None; n],
+            draws: Vec::new(),
+            hits: Vec::new(),
+            scripted_draws: None,
         };
         g.start(0);
         Ok(g)
@@ -316,6 +324,9 @@ impl Combat {
         self.steps = 0;
         self.outcome = Outcome::Running;
         self.last.iter_mut().for_each(|c| *c = None);
+        self.order.clear();
+        self.draws.clear();
+        self.hits.clear();
     }
 
     /// Put unit `unit` at `cell` with `hp` and `cooldown` (scripted scenarios); a unit with
@@ -403,6 +414,8 @@ impl Combat {
             return true;
         }
         let m = self.agents();
+        self.draws.clear();
+        self.hits.clear();
         match &self.fixed_order {
             Some(o) => self.order.clone_from(o),
             None => {
@@ -472,6 +485,7 @@ impl Combat {
                 self.units[u].cooldown = COOLDOWN_AFTER_SHOT;
                 if chebyshev(self.units[u].cell, self.units[t].cell) <= FIRING_RANGE {
                     self.units[t].hp -= ATTACK;
+                    self.hits.push((u, t));
                 }
             }
         }
@@ -567,7 +581,11 @@ impl Combat {
         let (from, to) = (self.units[b].cell, self.units[t].cell);
         let (dy, dx) = (to.0 - from.0, to.1 - from.1);
         let dist = chebyshev(from, to);
-        let draw: f64 = self.rng.random();
+        let draw: f64 = match self.scripted_draws.as_mut() {
+            Some(script) => script.pop_front().unwrap_or(1.0),
+            None => self.rng.random(),
+        };
+        self.draws.push((b, draw));
         let vertical = dist > 0 && draw < 1.0 - dx.abs() as f64 / dist as f64;
         match (vertical, dy > 0, dx > 0) {
             (true, true, _) => Move::Down,
@@ -575,6 +593,86 @@ impl Combat {
             (false, _, true) => Move::Right,
             (false, _, false) => Move::Left,
         }
+    }
+
+    /// The last step's hits, (shooter, target), in turn order.
+    pub fn last_hits(&self) -> &[(usize, usize)] {
+        &self.hits
+    }
+
+    /// Every unit's state and what the last step did (see [`crate::envs::StepTrace`]).
+    pub fn step_trace(&self) -> crate::envs::StepTrace {
+        let ran = self.steps > 0;
+        crate::envs::StepTrace {
+            steps: self.steps,
+            units: self
+                .units
+                .iter()
+                .map(|u| crate::envs::UnitTrace {
+                    cell: u.cell,
+                    hp: u.hp,
+                    cooldown: u.cooldown,
+                    alive: !u.killed,
+                })
+                .collect(),
+            order: if ran { self.order.clone() } else { Vec::new() },
+            draws: self.draws.clone(),
+            commands: self
+                .last
+                .iter()
+                .map(|c| {
+                    c.map(|c| match c {
+                        Command::Move(Move::Up) => ACTION_UP,
+                        Command::Move(Move::Down) => ACTION_DOWN,
+                        Command::Move(Move::Left) => ACTION_LEFT,
+                        Command::Move(Move::Right) => ACTION_RIGHT,
+                        Command::Stay => ACTION_STAY,
+                        Command::Shoot(t) => ACTION_SHOOT + t,
+                    })
+                })
+                .collect(),
+            hits: self.hits.clone(),
+        }
+    }
+
+    /// Put the game in a traced state (every unit, the step count, the game running), so the
+    /// next step can be re-derived from it.
+    pub fn restore(&mut self, trace: &crate::envs::StepTrace) -> Result<(), CombatSetError> {
+        let units = self.units.len();
+        if trace.units.len() != units {
+            return Err(CombatSetError::Unit {
+                unit: trace.units.len(),
+                units,
+            });
+        }
+        for (u, t) in self.units.iter_mut().zip(&trace.units) {
+            *u = Unit {
+                cell: t.cell,
+                hp: t.hp,
+                cooldown: t.cooldown,
+                killed: !t.alive,
+            };
+        }
+        self.steps = trace.steps;
+        self.outcome = Outcome::Running;
+        Ok(())
+    }
+
+    /// One step with a given initiative order and the given random draws in place of the RNG's
+    /// (the recorded ones of a step): the same rules as [`Combat::advance`].
+    pub fn advance_scripted(
+        &mut self,
+        actions: &[usize],
+        order: &[usize],
+        draws: &[f64],
+    ) -> Result<bool, CombatSetError> {
+        let saved = self.fixed_order.take();
+        self.set_initiative(Some(order.to_vec()))?;
+        self.scripted_draws = Some(draws.iter().copied().collect());
+        let over = self.advance(actions);
+        self.scripted_draws = None;
+        self.fixed_order = saved;
+        Ok(over)
     }
 
     /// The reward every slot gets for the step just taken: -0.1 x the bots' health with
