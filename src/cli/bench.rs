@@ -338,6 +338,9 @@ fn class_line(label: &str, mults: usize, ours: Duration, theirs: Duration) {
 }
 
 pub fn run(a: &BenchArgs) -> Result<()> {
+    if a.combat_only {
+        return combat_throughput(a.quick);
+    }
     if run_only(a)? {
         return Ok(());
     }
@@ -589,6 +592,43 @@ pub fn run(a: &BenchArgs) -> Result<()> {
             );
         }
     }
+    combat_throughput(a.quick)
+}
+
+/// Combat training throughput (Table 3's protocol: 300 epochs of 100 updates of 288 games, no
+/// curriculum) for CommNet-MLP and -LSTM, and the protocol's projected wall time. The machine
+/// may be shared, so the rate per CPU-second is shown too, and the protocol's time on two idle
+/// cores derived from it.
+fn combat_throughput(quick: bool) -> Result<()> {
+    println!(
+        "== training throughput, combat 5 v 5, B = 288 (agent-steps: marines in play; per CPU-second: all threads' CPU time)"
+    );
+    let updates = if quick { 2 } else { 10 };
+    const PROTOCOL: f64 = 300.0 * 100.0 * 288.0;
+    for preset in ["combat-commnet-mlp", "combat-commnet-lstm"] {
+        for threads in [1usize, 2] {
+            let mut tr = Trainer::new(presets::load(preset)?, threads)?;
+            let m = measure(&mut tr, updates)?;
+            let cpu = m
+                .episodes_per_cpu_s
+                .map(|e| {
+                    format!(
+                        "{e:>6.0} episodes/CPU-s (protocol on {threads} idle core{}: {:.0} min)",
+                        if threads == 1 { "" } else { "s" },
+                        PROTOCOL / (e * threads as f64) / 60.0
+                    )
+                })
+                .unwrap_or_default();
+            println!(
+                "  {preset:<20} {threads} thread{}: {:>6.0} episodes/s  {:>8.0} agent-steps/s  ({:.0} ms/update); 8.64M-game protocol about {:.0} min; {cpu}",
+                if threads == 1 { " " } else { "s" },
+                m.episodes_per_s,
+                m.agent_steps_per_s,
+                m.seconds_per_update * 1e3,
+                PROTOCOL / m.episodes_per_s / 60.0,
+            );
+        }
+    }
     Ok(())
 }
 
@@ -610,6 +650,8 @@ struct Throughput {
     /// Columns the network evaluated per step, as a share of all slots (below 1 for recurrent
     /// models because untouched slots share a column; the alive share for feed-forward ones).
     columns: f64,
+    /// Episodes per CPU-second of the whole process (every thread), where it can be read.
+    episodes_per_cpu_s: Option<f64>,
 }
 
 /// Run `updates` updates after three warm-up ones.
@@ -621,6 +663,7 @@ fn measure(tr: &mut Trainer, updates: usize) -> Result<Throughput> {
         tr.update_once()?;
     }
     let start = Instant::now();
+    let cpu0 = cpu_seconds();
     let mut eps = 0usize;
     let (mut agent_steps, mut columns, mut slot_steps) = (0u64, 0u64, 0u64);
     let n_slots = tr.model.spec.task.n_slots as u64;
@@ -632,7 +675,9 @@ fn measure(tr: &mut Trainer, updates: usize) -> Result<Throughput> {
         slot_steps += s.episode_steps * n_slots;
     }
     let dt = start.elapsed().as_secs_f64();
+    let cpu = cpu_seconds().zip(cpu0).map(|(b, a)| b - a);
     Ok(Throughput {
+        episodes_per_cpu_s: cpu.filter(|&c| c > 0.0).map(|c| eps as f64 / c),
         episodes_per_s: eps as f64 / dt,
         agent_steps_per_s: agent_steps as f64 / dt,
         seconds_per_update: dt / updates as f64,

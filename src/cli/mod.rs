@@ -168,6 +168,9 @@ pub struct BenchArgs {
     /// Shorter measurement (for a smoke run).
     #[arg(long)]
     pub quick: bool,
+    /// Only the combat training throughput (CommNet-MLP and -LSTM, 1 and 2 threads).
+    #[arg(long)]
+    pub combat_only: bool,
     /// Run only N single-threaded forward+backward steps of the reference network (for callgrind).
     #[arg(long, hide = true, value_name = "N")]
     pub autodiff_only: Option<usize>,
