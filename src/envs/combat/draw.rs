@@ -24,7 +24,7 @@ impl Combat {
     /// slot's colour, bots the block style.
     pub fn draw(&self) -> TextGrid {
         let size = self.config().size;
-        let mut g = TextGrid::new((size * CELL_CHARS).max(60), size + 2);
+        let mut g = TextGrid::new((size * CELL_CHARS).max(60), size + 3);
         for y in 1..=size as i32 {
             for x in 1..=size as i32 {
                 if let Some((row, col)) = self.cell_origin((y, x)) {
@@ -91,7 +91,37 @@ impl Combat {
             "A marines, B bots; a/b cooling down; :hp, +hp stacked",
             CellStyle::Road,
         );
+        g.put_str(size + 2, 0, &self.shots_line(), CellStyle::Collision);
         g
+    }
+
+    /// Who shot whom in the last step and who fell in it: `hits A1>B2 B3>A1  down B2`. A
+    /// unit fell when a hit of this step took its last health (its health before the step is
+    /// its health now plus the hits it took).
+    pub fn shots_line(&self) -> String {
+        let hits = self.last_hits();
+        if hits.is_empty() {
+            return String::new();
+        }
+        let mut s = String::from("hits");
+        for &(a, b) in hits {
+            s += &format!(" {}>{}", self.unit_label(a), self.unit_label(b));
+        }
+        let mut down: Vec<usize> = hits.iter().map(|&(_, t)| t).collect();
+        down.sort_unstable();
+        down.dedup();
+        down.retain(|&t| {
+            let taken = hits.iter().filter(|h| h.1 == t).count() as i32 * super::ATTACK;
+            let hp = self.units()[t].hp;
+            hp <= 0 && hp + taken > 0
+        });
+        if !down.is_empty() {
+            s += "  down";
+            for t in down {
+                s += &format!(" {}", self.unit_label(t));
+            }
+        }
+        s
     }
 
     /// A unit's health, cooldown and target (the nearest enemy with health left, `B2@1` for

@@ -582,3 +582,44 @@ fn marines_playing_the_bots_policy_win_a_share_of_games() {
     }
     assert_eq!(results[0], results[1]);
 }
+
+#[test]
+fn the_map_names_who_shot_whom_and_who_fell() {
+    // A1 and A2 both hit B1 (2 health): it falls to A2's shot; B2 hits A1 back.
+    let mut g = scene(
+        m(2),
+        &[
+            ((5, 5), 3, 0),
+            ((6, 4), 3, 0),
+            ((5, 4), 2, 0),
+            ((4, 5), 3, 0),
+        ],
+        &[0, 1, 2, 3],
+    );
+    assert_eq!(g.shots_line(), "");
+    g.advance(&[shoot(2), shoot(2)]);
+    assert_eq!(g.last_hits(), [(0, 2), (1, 2), (3, 0)]);
+    assert_eq!(g.shots_line(), "hits A1>B1 A2>B1 B2>A1  down B1");
+    let rows = g.render().to_plain_string();
+    assert_eq!(
+        rows.lines().nth(17).map(str::trim_end),
+        Some("hits A1>B1 A2>B1 B2>A1  down B1")
+    );
+    let cols = g.columns(0);
+    assert_eq!(
+        cols,
+        [
+            ("hp", "2".to_string()),
+            ("cd", "1".to_string()),
+            ("target", "B2@1".to_string())
+        ]
+    );
+    assert!(g.columns(2).is_empty(), "a unit out of play has no columns");
+    // The trace of the step: order, no draws (nobody walked), the commands, the hits.
+    let tr = g.step_trace();
+    assert_eq!((tr.steps, tr.order.as_slice()), (1, &[0, 1, 2, 3][..]));
+    assert!(tr.draws.is_empty());
+    assert_eq!(tr.commands, [Some(7), Some(7), None, Some(5)]);
+    assert_eq!(tr.hits, [(0, 2), (1, 2), (3, 0)]);
+    assert!(!tr.units[2].alive && tr.units[0].alive);
+}

@@ -90,17 +90,17 @@ pub fn render(app: &App, f: &mut Frame, area: Rect) {
     );
     // Agent table.
     let names = &scene.action_names;
-    let header = Row::new(vec![
-        "#",
-        "who",
-        "pos",
-        "P(action)",
-        "act",
-        "b(s)",
-        "|c|",
-        "hears",
-    ])
-    .style(theme::TITLE);
+    // The task's own columns (combat: hp, cd, target), named by the first agent that has them.
+    let extra: Vec<String> = fr
+        .agents
+        .iter()
+        .find(|a| !a.columns.is_empty())
+        .map(|a| a.columns.iter().map(|(k, _)| k.clone()).collect())
+        .unwrap_or_default();
+    let mut head: Vec<String> = ["#", "who", "pos"].map(String::from).into();
+    head.extend(extra.iter().cloned());
+    head.extend(["P(action)", "act", "b(s)", "|c|", "hears"].map(String::from));
+    let header = Row::new(head).style(theme::TITLE);
     let rows: Vec<Row> = fr
         .agents
         .iter()
@@ -130,7 +130,7 @@ pub fn render(app: &App, f: &mut Frame, area: Rect) {
                 .pos
                 .map(|(y, x)| format!("{y},{x}"))
                 .unwrap_or_else(|| "-".into());
-            let row = Row::new(vec![
+            let mut cells = vec![
                 Cell::from(agent_number(a.slot).to_string()),
                 Cell::from(if a.alive {
                     a.label.clone()
@@ -138,12 +138,19 @@ pub fn render(app: &App, f: &mut Frame, area: Rect) {
                     "(absent)".into()
                 }),
                 Cell::from(pos),
+            ];
+            cells.extend(extra.iter().map(|k| {
+                let v = a.columns.iter().find(|(n, _)| n == k);
+                Cell::from(v.map_or(String::new(), |(_, v)| v.clone()))
+            }));
+            cells.extend([
                 Cell::from(probs),
                 Cell::from(act),
                 Cell::from(format!("{:.3}", a.baseline)),
                 Cell::from(format!("{:.2}", a.comm_norm)),
                 Cell::from(a.hears.len().to_string()),
             ]);
+            let row = Row::new(cells);
             if i == p.selected {
                 row.style(theme::SELECTED)
             } else if !a.alive {
@@ -153,16 +160,23 @@ pub fn render(app: &App, f: &mut Frame, area: Rect) {
             }
         })
         .collect();
-    let widths = [
+    let mut widths = vec![
         Constraint::Length(4),
         Constraint::Length(10),
         Constraint::Length(6),
+    ];
+    widths.extend(
+        extra
+            .iter()
+            .map(|k| Constraint::Length((k.len() as u16).max(3) + 3)),
+    );
+    widths.extend([
         Constraint::Length((5 * names.len() as u16).clamp(10, 40)),
         Constraint::Length(6),
         Constraint::Length(7),
         Constraint::Length(6),
         Constraint::Length(5),
-    ];
+    ]);
     let [table_area, info] =
         Layout::vertical([Constraint::Min(5), Constraint::Length(4)]).areas(right);
     // The table scrolls to keep the selected agent on screen (hard traffic has 20).

@@ -1,0 +1,150 @@
+//! The workbench's combat screens, rendered into ratatui's TestBackend: the train view, the
+//! episode view with the agent table's combat columns and the map's hits, and take the wheel
+//! on a shot.
+
+use commnet::train::{ExperimentConfig, presets};
+use commnet::tui::app::{App, Tab};
+use commnet::tui::ui;
+use ratatui::Terminal;
+use ratatui::backend::TestBackend;
+use ratatui::crossterm::event::{KeyCode, KeyEvent, KeyModifiers};
+use std::time::{Duration, Instant};
+
+/// A 7x7 map with teams placed close (offsets of 2), so the first episode has fighting in it.
+fn combat_cfg() -> ExperimentConfig {
+    presets::load("combat-commnet-mlp")
+        .unwrap()
+        .with_overrides(&[
+            "train.episodes_per_update=4".into(),
+            "train.updates_per_epoch=2".into(),
+            "task.dispersion=2".into(),
+            "task.size=7".into(),
+        ])
+        .unwrap()
+}
+
+fn screen(app: &App, w: u16, h: u16) -> String {
+    let mut t = Terminal::new(TestBackend::new(w, h)).unwrap();
+    t.draw(|f| ui::render(app, f)).unwrap();
+    let buf = t.backend().buffer();
+    let mut s = String::new();
+    for y in 0..buf.area.height {
+        for x in 0..buf.area.width {
+            s.push_str(buf[(x, y)].symbol());
+        }
+        s.push('\n');
+    }
+    s
+}
+
+fn key(app: &mut App, c: KeyCode) {
+    app.on_key(KeyEvent::new(c, KeyModifiers::NONE));
+}
+
+fn wait_for(app: &mut App, what: &str, mut cond: impl FnMut(&App) -> bool) {
+    let start = Instant::now();
+    while !cond(app) {
+        assert!(
+            start.elapsed() < Duration::from_secs(120),
+            "timed out waiting for {what}"
+        );
+        std::thread::sleep(Duration::from_millis(10));
+        app.poll_worker();
+    }
+}
+
+#[test]
+fn combat_train_view_ready_screen() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut app = App::new(dir.path().to_path_buf(), 1, combat_cfg(), None);
+    wait_for(&mut app, "the first snapshot", |a| a.snapshot.is_some());
+    let s = screen(&app, 140, 40);
+    insta::assert_snapshot!("combat_train_view_ready", s);
+    assert!(s.contains("Table 3 (left), CommNet, MLP"), "{s}");
+    assert!(s.contains("A marines, B bots"), "{s}");
+    app.quit();
+}
+
+#[test]
+fn combat_episode_view_shows_health_cooldown_target_and_hits() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut app = App::new(dir.path().to_path_buf(), 1, combat_cfg(), None);
+    key(&mut app, KeyCode::Char('2'));
+    assert_eq!(app.tab, Tab::Episode);
+    // The first step after which someone was hit: its frame draws the hits.
+    let p = app.player.as_ref().unwrap();
+    let t = p
+        .record
+        .frames
+        .iter()
+        .position(|f| f.trace.as_ref().is_some_and(|tr| !tr.hits.is_empty()))
+        .expect("a hit in the first episode");
+    for _ in 0..t {
+        key(&mut app, KeyCode::Right);
+    }
+    let sc = screen(&app, 140, 40);
+    insta::assert_snapshot!("combat_episode_view", sc);
+    assert!(sc.contains("hits "), "{sc}");
+    for col in ["hp", "cd", "target"] {
+        assert!(sc.contains(col), "the agent table has `{col}`: {sc}");
+    }
+    app.quit();
+}
+
+#[test]
+fn take_the_wheel_forces_a_marine_to_shoot_and_resimulates() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut app = App::new(dir.path().to_path_buf(), 1, combat_cfg(), None);
+    key(&mut app, KeyCode::Char('2'));
+    let p = app.player.as_ref().unwrap();
+    let m = 5;
+    // A marine in play that did not choose to shoot bot B1 (action 5 + m).
+    let shoot_b1 = (5 + m) as u32;
+    let (t, sel) = p
+        .record
+        .frames
+        .iter()
+        .enumerate()
+        .find_map(|(t, f)| {
+            f.agents
+                .iter()
+                .position(|a| a.alive && a.action[0] != shoot_b1)
+                .map(|i| (t, i))
+        })
+        .expect("a marine in play");
+    for _ in 0..t {
+        key(&mut app, KeyCode::Right);
+    }
+    for _ in 0..sel {
+        key(&mut app, KeyCode::Down);
+    }
+    for _ in 0..shoot_b1 {
+        key(&mut app, KeyCode::Char(']'));
+    }
+    assert!(screen(&app, 140, 40).contains(" shoot B1 "));
+    let before = app.player.as_ref().unwrap().record.clone();
+    key(&mut app, KeyCode::Enter);
+    let p = app.player.as_ref().unwrap();
+    let slot = before.frames[t].agents[sel].slot;
+    assert_eq!(p.overrides, vec![(t, 0, slot, shoot_b1)]);
+    let after = &p.record;
+    for k in 0..=t {
+        assert_eq!(
+            before.frames[k].trace, after.frames[k].trace,
+            "steps up to the forced one are unchanged"
+        );
+    }
+    assert_eq!(after.frames[t].agents[sel].action[0], shoot_b1);
+    // The forced step records the marine's shot (5 + unit index of B1 = 5 + m).
+    let tr = after.frames[t + 1].trace.as_ref().unwrap();
+    let cmd = tr.commands[slot];
+    let cd_before = before.frames[t].trace.as_ref().unwrap().units[slot].cooldown;
+    if cd_before == 0 {
+        assert_eq!(cmd, Some(5 + m), "a ready marine fires");
+        assert_eq!(tr.units[slot].cooldown, 1, "and cools down");
+    }
+    let sc = screen(&app, 140, 40);
+    insta::assert_snapshot!("combat_take_the_wheel", sc);
+    assert!(app.message.as_deref().unwrap().contains("shoot B1 forced"));
+    app.quit();
+}
