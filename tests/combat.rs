@@ -331,3 +331,21 @@ fn a_recorded_game_re_derives_step_by_step_from_its_first_state() {
         "{steps} steps, {draws} draws, {hits} hits"
     );
 }
+
+#[test]
+fn bad_input_names_its_key_and_says_what_is_accepted() {
+    let e = combat(&["task.agents=0"]).err().unwrap();
+    assert!(e.contains("task.agents") && e.contains("1 to"), "{e}");
+    let e = combat(&["task.bot_vision=8"]).err().unwrap();
+    assert!(
+        e.contains("task.bot_vision") && e.contains("larger than the 15x15 map"),
+        "{e}"
+    );
+    let e = combat(&["task.size=5", "task.vision=3"]).err().unwrap();
+    assert!(e.contains("task.vision") && e.contains("7x7"), "{e}");
+    let e = combat(&["task.bot_target=farthest"]).err().unwrap();
+    assert!(
+        e.contains("task.bot_target") && e.contains("nearest_visible"),
+        "{e}"
+    );
+}
