@@ -148,3 +148,35 @@ fn take_the_wheel_forces_a_marine_to_shoot_and_resimulates() {
     assert!(app.message.as_deref().unwrap().contains("shoot B1 forced"));
     app.quit();
 }
+
+#[test]
+fn the_analysis_view_colours_and_tables_a_combat_run_by_action_and_health() {
+    use commnet::analysis::cluster::ClusterChoice;
+    use commnet::analysis::{AnalyzeOptions, analyze};
+    use commnet::train::Trainer;
+    use commnet::tui::analysis_view::AnalysisView;
+    let cfg = combat_cfg();
+    let t = Trainer::new(cfg.clone(), 1).unwrap();
+    let opts = AnalyzeOptions {
+        episodes: Some(6),
+        clusters: ClusterChoice::Fixed { k: 3 },
+        ..AnalyzeOptions::default()
+    };
+    let file = analyze(&t, "combat-run", &opts).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let mut app = App::new(dir.path().to_path_buf(), 1, cfg, None);
+    app.analysis = Some(AnalysisView::from_file("combat-run", Ok(file)));
+    app.tab = Tab::Analysis;
+    let s = screen(&app, 140, 40);
+    insta::assert_snapshot!("combat_analysis_view", s);
+    for row in ["move", "stay", "shoot", "hp 3"] {
+        assert!(s.contains(row), "the table has `{row}`: {s}");
+    }
+    // The selection steps through the kinds of action; the map shows where the shots were.
+    for _ in 0..3 {
+        key(&mut app, KeyCode::Down);
+    }
+    assert_eq!(app.analysis.as_ref().unwrap().cluster, Some(2));
+    assert!(screen(&app, 140, 40).contains(" shoot emitted at "));
+    app.quit();
+}
