@@ -143,3 +143,209 @@ fn the_workbench_draws_a_combat_game() {
     let shown = |team: char| (1..=5).any(|k| screen.contains(&format!("{team}{k}:3")));
     assert!(shown('A') && shown('B'), "{screen}");
 }
+
+#[test]
+fn metrics_and_evaluations_carry_win_draw_loss_and_enemy_health() {
+    use std::sync::atomic::AtomicBool;
+    let mut cfg = small(5);
+    cfg.train.updates_per_epoch = 2;
+    let mut t = Trainer::new(cfg, 1).unwrap();
+    let m = t
+        .run_epoch(&AtomicBool::new(false), |_, _, _| {})
+        .unwrap()
+        .unwrap();
+    let o = &m.outcomes;
+    let keys: Vec<&str> = o.keys().map(|k| k.as_str()).collect();
+    assert_eq!(keys, ["draw", "enemy_health", "loss", "win"]);
+    assert!(
+        (o["win"] + o["draw"] + o["loss"] - 1.0).abs() < 1e-12,
+        "{o:?}"
+    );
+    assert!((o["win"] - m.success).abs() < 1e-12, "{o:?}");
+    // Two bots of 3 health each: between none and all of it left.
+    assert!((0.0..=6.0).contains(&o["enemy_health"]), "{o:?}");
+    // A win leaves the bots no health, so the code's reward is -1 per slot for every game not
+    // won, less 0.1 per bot health point: the mean team reward (2 slots) follows exactly.
+    let expected = -2.0 * (1.0 - o["win"]) - 2.0 * 0.1 * o["enemy_health"];
+    assert!(
+        (m.reward - expected).abs() < 1e-5,
+        "{} vs {expected}",
+        m.reward
+    );
+    let line = serde_json::to_value(&m).unwrap();
+    assert!(line["outcomes"]["loss"].is_number(), "{line}");
+
+    let r = t.evaluate(300, 4, 1.0);
+    let o = &r.outcomes;
+    assert!(
+        (o["win"] - r.success).abs() < 1e-12 && o["loss"] > 0.0,
+        "{o:?}"
+    );
+    assert!(
+        (o["win"] + o["draw"] + o["loss"] - 1.0).abs() < 1e-12,
+        "{o:?}"
+    );
+}
+
+#[test]
+fn tasks_without_outcomes_write_none_and_old_metrics_load() {
+    let mut cfg = presets::load("traffic-easy-commnet-mlp").unwrap();
+    cfg.train.episodes_per_update = 4;
+    let t = Trainer::new(cfg, 1).unwrap();
+    let r = t.evaluate(8, 1, 1.0);
+    assert!(r.outcomes.is_empty());
+    let v = serde_json::to_value(&r).unwrap();
+    assert!(v.get("outcomes").is_none(), "{v}");
+    let old: commnet::train::EvalReport = serde_json::from_value(serde_json::json!({
+        "episodes": 8, "success": 0.5, "failure": 0.5, "failure_ci95": [0.2, 0.8],
+        "reward": -1.0, "score": 0.5, "paper_score": 0.5, "hardness": 1.0,
+        "curriculum_value": null
+    }))
+    .unwrap();
+    assert!(old.outcomes.is_empty());
+}
+
+#[test]
+fn the_analysis_tables_c_and_h_by_what_the_marine_did_and_its_health() {
+    use commnet::analysis::cluster::ClusterChoice;
+    use commnet::analysis::combat::{ACTS, act_of};
+    use commnet::analysis::record::record_episodes;
+    use commnet::analysis::{AnalyzeOptions, analyze};
+    let t = Trainer::new(small(2), 1).unwrap();
+    let opts = AnalyzeOptions {
+        episodes: Some(12),
+        clusters: ClusterChoice::Fixed { k: 3 },
+        probe_episodes: 0,
+        ..AnalyzeOptions::default()
+    };
+    let file = analyze(&t, "r", &opts).unwrap();
+    assert!(file.traffic.is_none() && file.levers.is_none());
+    let c = file.combat.as_ref().unwrap();
+    let st = &c.main;
+    // Every marine in play at every step is one sample, labelled as recorded.
+    let recs = record_episodes(&t, 12, opts.eval_seed, 1.0, &[]).episodes;
+    let mut n = 0;
+    for s in &st.samples {
+        let f = &recs[s.episode as usize].frames[s.t as usize];
+        let a = f.agents.iter().find(|a| a.slot == s.slot as usize).unwrap();
+        assert!(a.alive);
+        assert_eq!(s.act, Some(act_of(a.action[0])));
+        let hp = &a.columns.iter().find(|(k, _)| k == "hp").unwrap().1;
+        assert_eq!(
+            s.health.map(|h| h.to_string()).as_deref(),
+            Some(hp.as_str())
+        );
+        assert_eq!(
+            s.braked,
+            a.action[0] >= 5,
+            "the shots are the marked action"
+        );
+        n += 1;
+    }
+    let alive: usize = recs
+        .iter()
+        .flat_map(|r| &r.frames)
+        .flat_map(|f| &f.agents)
+        .filter(|a| a.alive)
+        .count();
+    assert_eq!(n, alive);
+    // The tables partition the samples, and only the shoot row shoots.
+    let names: Vec<&str> = c.by_act.iter().map(|r| r.group.as_str()).collect();
+    assert_eq!(names, ACTS);
+    assert_eq!(c.by_act.iter().map(|r| r.samples).sum::<usize>(), n);
+    assert_eq!(c.by_health.iter().map(|r| r.samples).sum::<usize>(), n);
+    assert_eq!((c.by_act[0].shoot_rate, c.by_act[1].shoot_rate), (0.0, 0.0));
+    assert_eq!(c.by_act[2].shoot_rate, 1.0);
+    for r in c.by_act.iter().chain(&c.by_health) {
+        assert_eq!(r.per_cluster.iter().sum::<u32>() as usize, r.samples);
+    }
+    assert!(
+        c.by_health
+            .iter()
+            .all(|r| ["hp 3", "hp 2", "hp 1"].contains(&r.group.as_str()))
+    );
+    // Saved and read back, with combat's CSV tables beside it.
+    let dir = tempfile::tempdir().unwrap();
+    let path = file.save(dir.path()).unwrap();
+    let back = commnet::analysis::AnalysisFile::load(&path).unwrap();
+    let b = back.combat.as_ref().unwrap();
+    assert_eq!((&b.by_act, &b.by_health), (&c.by_act, &c.by_health));
+    assert_eq!(b.main.samples, st.samples);
+    assert!(dir.path().join("combat_groups.csv").exists());
+    let text = commnet::analysis::summary::summary(&file);
+    assert!(
+        text.contains("by action:") && text.contains("by health:"),
+        "{text}"
+    );
+}
+
+#[test]
+fn a_recorded_game_re_derives_step_by_step_from_its_first_state() {
+    use commnet::analysis::record::record_episodes;
+    use commnet::envs::combat::Combat;
+    use commnet::train::TaskConfig;
+    // Teams placed close (offsets of 2), so that bots walk, draw and shoot.
+    let cfg = presets::load("combat-commnet-mlp")
+        .unwrap()
+        .with_overrides(&[
+            "train.episodes_per_update=4".into(),
+            "task.dispersion=2".into(),
+            "task.vision=2".into(),
+        ])
+        .unwrap();
+    let TaskConfig::Combat(cc) = &cfg.task else {
+        unreachable!("a combat preset")
+    };
+    let t = Trainer::new(cfg.clone(), 1).unwrap();
+    let rec = record_episodes(&t, 8, 3, 1.0, &[]);
+    let mut g = Combat::new(cc.clone()).unwrap();
+    let (mut steps, mut draws, mut hits) = (0, 0, 0);
+    for ep in &rec.episodes {
+        let first = ep.frames[0].trace.as_ref().unwrap();
+        assert_eq!((first.steps, first.order.len()), (0, 0));
+        for w in ep.frames.windows(2) {
+            let (a, b) = (w[0].trace.as_ref().unwrap(), w[1].trace.as_ref().unwrap());
+            if b.steps == a.steps {
+                continue; // the game was over: the frame repeats
+            }
+            // From the state before, the marines' recorded actions and the step's recorded
+            // order and draws, the env code gives exactly the state after, bots' moves included.
+            g.restore(a).unwrap();
+            let mut actions = vec![4; cc.agents];
+            for ag in w[0].agents.iter().filter(|ag| ag.alive) {
+                actions[ag.slot] = ag.action[0] as usize;
+            }
+            let d: Vec<f64> = b.draws.iter().map(|x| x.1).collect();
+            g.advance_scripted(&actions, &b.order, &d).unwrap();
+            assert_eq!(&g.step_trace(), b, "episode {} step {}", ep.index, a.steps);
+            let mut sorted = b.order.clone();
+            sorted.sort_unstable();
+            assert_eq!(sorted, (0..2 * cc.agents).collect::<Vec<_>>());
+            steps += 1;
+            draws += d.len();
+            hits += b.hits.len();
+        }
+    }
+    assert!(
+        steps > 50 && draws > 20 && hits > 5,
+        "{steps} steps, {draws} draws, {hits} hits"
+    );
+}
+
+#[test]
+fn bad_input_names_its_key_and_says_what_is_accepted() {
+    let e = combat(&["task.agents=0"]).err().unwrap();
+    assert!(e.contains("task.agents") && e.contains("1 to"), "{e}");
+    let e = combat(&["task.bot_vision=8"]).err().unwrap();
+    assert!(
+        e.contains("task.bot_vision") && e.contains("larger than the 15x15 map"),
+        "{e}"
+    );
+    let e = combat(&["task.size=5", "task.vision=3"]).err().unwrap();
+    assert!(e.contains("task.vision") && e.contains("7x7"), "{e}");
+    let e = combat(&["task.bot_target=farthest"]).err().unwrap();
+    assert!(
+        e.contains("task.bot_target") && e.contains("nearest_visible"),
+        "{e}"
+    );
+}

@@ -173,6 +173,9 @@ pub struct BenchArgs {
     /// gate) on 2 threads.
     #[arg(long)]
     pub comm_only: bool,
+    /// Only the combat training throughput (CommNet-MLP and -LSTM, 1 and 2 threads).
+    #[arg(long)]
+    pub combat_only: bool,
     /// Run only N single-threaded forward+backward steps of the reference network (for callgrind).
     #[arg(long, hide = true, value_name = "N")]
     pub autodiff_only: Option<usize>,

@@ -13,7 +13,7 @@ pub mod levers;
 pub mod render;
 pub mod traffic;
 
-pub use render::{MapGeometry, Scene, TextGrid};
+pub use render::{MapGeometry, Scene, StepTrace, TextGrid, UnitTrace};
 
 /// What a model must know about an environment to control it.
 #[derive(Clone, Debug, PartialEq, Eq)]
@@ -56,6 +56,15 @@ pub trait Env: Send {
     }
     /// Whether the episode counts as a success (traffic: no collision; levers: all distinct).
     fn success(&self) -> bool;
+    /// Names of the task's own per-episode outcome values beyond success and score (combat:
+    /// `win`, `draw`, `loss`, `enemy_health`); the trainer sums them over episodes and the
+    /// metrics show their means under these names. None by default.
+    fn outcome_names(&self) -> &'static [&'static str] {
+        &[]
+    }
+    /// Add the finished episode's outcome values to `sums`, one per name of
+    /// [`Env::outcome_names`], in that order.
+    fn add_outcomes(&self, _sums: &mut [f64]) {}
     /// Set the curriculum hardness h in [0, 1] (original-code §5.6); a no-op for tasks without one.
     fn set_curriculum(&mut self, _h: f64) {}
     /// The task's headline score of the finished episode (levers: the code's
@@ -97,4 +106,15 @@ pub trait EnvView {
     fn render(&self) -> TextGrid;
     /// A short description of a slot's agent (traffic: its route; levers: its ID).
     fn describe(&self, slot: usize) -> String;
+    /// Named values of a slot's agent for the agent table beside the map, in column order
+    /// (combat: health, cooldown, target); none by default.
+    fn columns(&self, _slot: usize) -> Vec<(&'static str, String)> {
+        Vec::new()
+    }
+    /// Every unit's state and what the last step did, for tasks whose steps are sequential
+    /// turns with random draws (combat); recorded per frame so a recording can be re-derived
+    /// step by step. `None` by default.
+    fn trace(&self) -> Option<StepTrace> {
+        None
+    }
 }
