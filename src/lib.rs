@@ -8,6 +8,7 @@ pub mod babi;
 pub mod envs;
 pub mod model;
 pub mod nn;
+pub mod repro;
 pub mod runs;
 pub mod session;
 pub mod train;

@@ -69,7 +69,17 @@ impl RunDir {
     /// parse as `T` is [`RunError::Corrupt`] with detail
     /// `line N: <serde message>` (lines numbered from 1).
     pub fn read_metrics<T: DeserializeOwned>(&self) -> Result<Vec<T>> {
-        let path = self.file(METRICS_FILE);
+        self.read_lines(METRICS_FILE)
+    }
+
+    /// Reads every evaluation report of `evals.jsonl`, in order, with the
+    /// same rules as [`RunDir::read_metrics`] (a missing file is no report).
+    pub fn read_evals<T: DeserializeOwned>(&self) -> Result<Vec<T>> {
+        self.read_lines(EVALS_FILE)
+    }
+
+    fn read_lines<T: DeserializeOwned>(&self, name: &str) -> Result<Vec<T>> {
+        let path = self.file(name);
         let bytes = match fs::read(&path) {
             Ok(b) => b,
             Err(e) if e.kind() == io::ErrorKind::NotFound => return Ok(Vec::new()),
@@ -207,6 +217,20 @@ mod tests {
         let text = fs::read_to_string(run.path().join(METRICS_FILE)).unwrap();
         assert_eq!(text.lines().count(), 4);
         assert!(text.ends_with('\n'));
+    }
+
+    #[test]
+    fn evals_append_and_read_beside_the_metrics() {
+        let (_base, run) = new_run();
+        assert!(run.read_evals::<Metric>().unwrap().is_empty());
+        run.append_metric(&metric(1)).unwrap();
+        run.append_eval(&metric(7)).unwrap();
+        run.append_eval(&metric(8)).unwrap();
+        assert_eq!(
+            run.read_evals::<Metric>().unwrap(),
+            vec![metric(7), metric(8)]
+        );
+        assert_eq!(run.read_metrics::<Metric>().unwrap(), vec![metric(1)]);
     }
 
     #[test]

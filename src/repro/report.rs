@@ -1,0 +1,306 @@
+//! A results table as Markdown, built from the run records alone.
+//!
+//! Nothing in it depends on when or where it was built (no dates, no folder names, no machine),
+//! so the same records always give the same bytes: a second `reproduce` with nothing to train
+//! rewrites the table identically, and a table rebuilt from a sweep's records (`--from`) equals
+//! the sequential one but for the wall times the runs measured.
+
+use super::ReproError;
+use super::records::{CellRecords, EVAL_SEED, RunIndex, cell_config, cell_records};
+use super::stats::{BOOTSTRAP_RESAMPLES, BOOTSTRAP_SEED, bootstrap_ci95, mean, std};
+use super::tables::{Cell, Metric, Paper, Table};
+use std::fmt::Write as _;
+
+/// One cell's figures, in the table's unit.
+#[derive(Clone, Debug, PartialEq)]
+pub struct CellSummary {
+    pub cell: Cell,
+    pub records: CellRecords,
+    /// Per seed, in the table's unit.
+    pub values: Vec<f64>,
+    pub mean: Option<f64>,
+    pub std: Option<f64>,
+    pub ci95: Option<(f64, f64)>,
+    pub episodes: usize,
+    pub wall_s: f64,
+}
+
+/// Reads every cell's records from `index` (runs of the cell's preset with `overrides`).
+pub fn summarize(
+    table: &Table,
+    index: &RunIndex,
+    overrides: &[String],
+) -> Result<Vec<CellSummary>, ReproError> {
+    let m = table.metric;
+    table
+        .cells
+        .iter()
+        .map(|c| {
+            let cfg = cell_config(&c.preset, 1, overrides)?;
+            let records = cell_records(index, &cfg, m.eval_key())?;
+            let values: Vec<f64> = records.done.iter().map(|r| r.value * m.scale()).collect();
+            Ok(CellSummary {
+                cell: c.clone(),
+                mean: mean(&values),
+                std: std(&values),
+                ci95: bootstrap_ci95(&values, BOOTSTRAP_RESAMPLES, BOOTSTRAP_SEED),
+                episodes: records.done.iter().map(|r| r.episodes).sum(),
+                wall_s: records.done.iter().map(|r| r.wall_s).sum(),
+                values,
+                records,
+            })
+        })
+        .collect()
+}
+
+fn num(m: Metric, x: f64) -> String {
+    format!("{x:.*}", m.decimals())
+}
+
+fn paper_text(p: Option<Paper>) -> String {
+    match p {
+        None => "-".into(),
+        Some(p) => {
+            let mut s = if p.approximate {
+                format!("~{}", p.mean)
+            } else {
+                format!("{}", p.mean)
+            };
+            if let Some(sd) = p.std {
+                let _ = write!(s, " +- {sd}");
+            }
+            if p.approximate {
+                s.push_str(" (text)");
+            }
+            s
+        }
+    }
+}
+
+/// Seconds as `1234 s`, or `-` for none.
+fn wall(s: f64) -> String {
+    if s > 0.0 {
+        format!("{s:.0} s")
+    } else {
+        "-".into()
+    }
+}
+
+/// The command that regenerates the table.
+pub fn command(table: &Table, overrides: &[String]) -> String {
+    let mut c = format!("commnet reproduce {}", table.id);
+    for o in overrides {
+        let _ = write!(c, " --set {o}");
+    }
+    c
+}
+
+/// The table's Markdown.
+pub fn render(table: &Table, cells: &[CellSummary], overrides: &[String]) -> String {
+    let m = table.metric;
+    let mut s = String::new();
+    let _ = writeln!(s, "# {}\n", table.title);
+    let _ = writeln!(
+        s,
+        "Generated from the run records by `{}`; edit the records, not this file \
+         (docs/reproduce.md).\n",
+        command(table, overrides)
+    );
+    let _ = writeln!(
+        s,
+        "Metric: {}, {}. Each cell's preset is trained once per seed (seeds 1, 2, ...); every \
+         run's final checkpoint is evaluated on its preset's `train.eval_episodes` fresh \
+         episodes (evaluation seed {EVAL_SEED}, never seen in training). *ours*: mean +- sample \
+         standard deviation over seeds; *seeds*: finished and evaluated / wanted; *episodes*: \
+         evaluated in all; *95 % CI*: percentile bootstrap of the mean over seeds \
+         ({BOOTSTRAP_RESAMPLES} resamples, fixed seed); *wall time*: training, summed over \
+         the seeds.\n",
+        m.label(),
+        table.about
+    );
+    if !overrides.is_empty() {
+        let _ = writeln!(
+            s,
+            "Every run here was trained with `{}`: not the paper's protocol.\n",
+            overrides.join(" ")
+        );
+    }
+    s.push_str(
+        "| column | model | preset | paper | ours | per seed | seeds | episodes | 95 % CI | wall time |\n",
+    );
+    s.push_str("|---|---|---|---|---|---|---|---|---|---|\n");
+    for c in cells {
+        let ours = match (c.mean, c.std) {
+            (Some(mu), Some(sd)) => format!("{} +- {}", num(m, mu), num(m, sd)),
+            (Some(mu), None) => num(m, mu),
+            _ => "-".into(),
+        };
+        let per_seed = if c.values.is_empty() {
+            "-".to_string()
+        } else {
+            c.records
+                .done
+                .iter()
+                .zip(&c.values)
+                .map(|(r, v)| format!("{} (s{})", num(m, *v), r.seed))
+                .collect::<Vec<_>>()
+                .join(", ")
+        };
+        let mut seeds = format!("{} / {}", c.values.len(), c.cell.seeds);
+        if !c.records.pending.is_empty() {
+            let _ = write!(seeds, " (+{} unfinished)", c.records.pending.len());
+        }
+        let ci = c.ci95.map_or_else(
+            || "-".to_string(),
+            |(lo, hi)| format!("[{}, {}]", num(m, lo), num(m, hi)),
+        );
+        let _ = writeln!(
+            s,
+            "| {} | {} | `{}` | {} | {} | {} | {} | {} | {} | {} |",
+            c.cell.column,
+            c.cell.row,
+            c.cell.preset,
+            paper_text(c.cell.paper),
+            ours,
+            per_seed,
+            seeds,
+            c.episodes,
+            ci,
+            wall(c.wall_s)
+        );
+    }
+    s.push_str(&ordering(table, cells));
+    s
+}
+
+/// For each column with two models or more: which is best here and in the paper.
+fn ordering(table: &Table, cells: &[CellSummary]) -> String {
+    let m = table.metric;
+    let better = |a: f64, b: f64| if m.lower_is_better() { a < b } else { a > b };
+    let best = |xs: Vec<(&'static str, f64)>| {
+        xs.into_iter()
+            .fold(None::<(&str, f64)>, |acc, (r, v)| match acc {
+                Some((_, bv)) if !better(v, bv) => acc,
+                _ => Some((r, v)),
+            })
+    };
+    let mut s = String::from(
+        "\n## Ordering\n\nThe best model of each column, here and in the paper.\n\n\
+         | column | best here | best in the paper | same |\n|---|---|---|---|\n",
+    );
+    let mut any = false;
+    for col in table.columns() {
+        let here: Vec<&CellSummary> = cells.iter().filter(|c| c.cell.column == col).collect();
+        if here.len() < 2 {
+            continue;
+        }
+        let ours = best(
+            here.iter()
+                .filter_map(|c| c.mean.map(|v| (c.cell.row, v)))
+                .collect(),
+        );
+        let paper = best(
+            here.iter()
+                .filter_map(|c| {
+                    c.cell
+                        .paper
+                        .filter(|p| !p.approximate)
+                        .map(|p| (c.cell.row, p.mean))
+                })
+                .collect(),
+        );
+        let measured = here.iter().filter(|c| c.mean.is_some()).count();
+        let shown = |b: Option<(&str, f64)>, d: usize| {
+            b.map_or_else(|| "-".to_string(), |(r, v)| format!("{r} ({v:.d$})"))
+        };
+        let same = match (ours, paper) {
+            _ if measured < here.len() => format!("({measured} of {} measured)", here.len()),
+            (Some((a, _)), Some((b, _))) => if a == b { "yes" } else { "no" }.to_string(),
+            _ => "-".to_string(),
+        };
+        let _ = writeln!(
+            s,
+            "| {col} | {} | {} | {same} |",
+            shown(ours, m.decimals()),
+            shown(paper, 1)
+        );
+        any = true;
+    }
+    if any { s } else { String::new() }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::repro::records::SeedResult;
+    use crate::repro::tables::table;
+
+    fn summary(t: &Table, id: &str, vals: &[f64]) -> CellSummary {
+        let cell = t.cell(id).unwrap().clone();
+        let done: Vec<SeedResult> = vals
+            .iter()
+            .enumerate()
+            .map(|(i, v)| SeedResult {
+                seed: i as u64 + 1,
+                run_id: format!("{id}-s{}", i + 1),
+                value: *v,
+                episodes: 1000,
+                wall_s: 10.0,
+            })
+            .collect();
+        let values: Vec<f64> = vals.iter().map(|v| v * 100.0).collect();
+        CellSummary {
+            cell,
+            mean: mean(&values),
+            std: std(&values),
+            ci95: bootstrap_ci95(&values, 100, 1),
+            episodes: 1000 * vals.len(),
+            wall_s: 10.0 * vals.len() as f64,
+            values,
+            records: CellRecords {
+                done,
+                pending: vec![],
+            },
+        }
+    }
+
+    #[test]
+    fn rows_show_the_paper_the_seeds_and_the_ordering() {
+        let t = table("table2").unwrap();
+        let cells: Vec<CellSummary> = t
+            .cells
+            .iter()
+            .map(|c| match c.id.as_str() {
+                "medium-commnet-mlp" => summary(&t, &c.id, &[0.01, 0.03]),
+                "medium-independent-mlp" => summary(&t, &c.id, &[0.2]),
+                _ => summary(&t, &c.id, &[]),
+            })
+            .collect();
+        let md = render(&t, &cells, &[]);
+        assert!(
+            md.contains(
+                "| MLP | CommNet | `traffic-medium-commnet-mlp` | 2.2 +- 0.6 | 2.00 +- 1.41 | \
+                 1.00 (s1), 3.00 (s2) | 2 / 5 | 2000 | [1.00, 3.00] | 20 s |"
+            ),
+            "{md}"
+        );
+        assert!(
+            md.contains("| MLP | Independent | `traffic-medium-independent-mlp` | 20.6 +- 14.1 | 20.00 | 20.00 (s1) | 1 / 1 | 1000 | - | 10 s |"),
+            "{md}"
+        );
+        assert!(md.contains("| RNN | Fully-connected | `traffic-medium-fc-rnn` | 34.8 +- 19.7 | - | - | 0 / 1 | 0 | - | - |"), "{md}");
+        assert!(
+            md.contains("| MLP | CommNet (2.00) | CommNet (2.2) | (2 of 4 measured) |"),
+            "{md}"
+        );
+        assert!(md.contains("`commnet reproduce table2`"));
+        assert_eq!(
+            md,
+            render(&t, &cells, &[]),
+            "the same figures, the same bytes"
+        );
+        let tiny = render(&t, &cells, &["train.epochs=2".into()]);
+        assert!(tiny.contains("`commnet reproduce table2 --set train.epochs=2`"));
+        assert!(tiny.contains("not the paper's protocol"));
+    }
+}
