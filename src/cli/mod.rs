@@ -7,6 +7,9 @@ pub mod out;
 pub mod bench;
 mod bench_reference;
 pub mod commands;
+pub mod compare;
+pub mod export;
+pub mod reproduce;
 
 use clap::{Parser, Subcommand};
 use std::path::PathBuf;
@@ -44,6 +47,14 @@ pub enum Command {
     /// Interpretation analysis of a saved run: PCA and clusters of communication vectors and
     /// hidden states, the two-car probe, per-cell maps (traffic), the ID ordering (levers).
     Analyze(AnalyzeArgs),
+    /// Regenerate a paper table (docs/results/TABLE.md) from run records, training what is missing.
+    Reproduce(reproduce::ReproduceArgs),
+    /// Fan a table's runs out: write a plan, or run one line of it (for job arrays).
+    Sweep(reproduce::SweepArgs),
+    /// Write runs' histories as CSV, JSON Lines, marl-eval JSON or TensorBoard event files.
+    Export(export::ExportArgs),
+    /// Key figures of several runs side by side.
+    Compare(compare::CompareArgs),
 }
 
 #[derive(clap::Args, Debug)]

@@ -77,12 +77,23 @@ fn paper_text(p: Option<Paper>) -> String {
     }
 }
 
-/// Seconds as `1234 s`, or `-` for none.
+/// Seconds as `1234 s` (`3.2 s` below ten), or `-` for none.
 fn wall(s: f64) -> String {
-    if s > 0.0 {
+    if s >= 10.0 {
         format!("{s:.0} s")
+    } else if s > 0.0 {
+        format!("{s:.1} s")
     } else {
         "-".into()
+    }
+}
+
+/// Seeds found, and how many the cell wants where fewer.
+fn seeds_text(found: usize, wanted: u64) -> String {
+    if found as u64 >= wanted {
+        found.to_string()
+    } else {
+        format!("{found} of {wanted}")
     }
 }
 
@@ -111,7 +122,7 @@ pub fn render(table: &Table, cells: &[CellSummary], overrides: &[String]) -> Str
         "Metric: {}, {}. Each cell's preset is trained once per seed (seeds 1, 2, ...); every \
          run's final checkpoint is evaluated on its preset's `train.eval_episodes` fresh \
          episodes (evaluation seed {EVAL_SEED}, never seen in training). *ours*: mean +- sample \
-         standard deviation over seeds; *seeds*: finished and evaluated / wanted; *episodes*: \
+         standard deviation over seeds; *seeds*: runs finished and evaluated (and the seeds the cell wants, where fewer); *episodes*: \
          evaluated in all; *95 % CI*: percentile bootstrap of the mean over seeds \
          ({BOOTSTRAP_RESAMPLES} resamples, fixed seed); *wall time*: training, summed over \
          the seeds.\n",
@@ -146,7 +157,7 @@ pub fn render(table: &Table, cells: &[CellSummary], overrides: &[String]) -> Str
                 .collect::<Vec<_>>()
                 .join(", ")
         };
-        let mut seeds = format!("{} / {}", c.values.len(), c.cell.seeds);
+        let mut seeds = seeds_text(c.values.len(), c.cell.seeds);
         if !c.records.pending.is_empty() {
             let _ = write!(seeds, " (+{} unfinished)", c.records.pending.len());
         }
@@ -210,8 +221,8 @@ fn ordering(table: &Table, cells: &[CellSummary]) -> String {
                 .collect(),
         );
         let measured = here.iter().filter(|c| c.mean.is_some()).count();
-        let shown = |b: Option<(&str, f64)>, d: usize| {
-            b.map_or_else(|| "-".to_string(), |(r, v)| format!("{r} ({v:.d$})"))
+        let shown = |b: Option<(&str, f64)>, f: &dyn Fn(f64) -> String| {
+            b.map_or_else(|| "-".to_string(), |(r, v)| format!("{r} ({})", f(v)))
         };
         let same = match (ours, paper) {
             _ if measured < here.len() => format!("({measured} of {} measured)", here.len()),
@@ -221,8 +232,8 @@ fn ordering(table: &Table, cells: &[CellSummary]) -> String {
         let _ = writeln!(
             s,
             "| {col} | {} | {} | {same} |",
-            shown(ours, m.decimals()),
-            shown(paper, 1)
+            shown(ours, &|v| num(m, v)),
+            shown(paper, &|v| v.to_string())
         );
         any = true;
     }
@@ -280,15 +291,15 @@ mod tests {
         assert!(
             md.contains(
                 "| MLP | CommNet | `traffic-medium-commnet-mlp` | 2.2 +- 0.6 | 2.00 +- 1.41 | \
-                 1.00 (s1), 3.00 (s2) | 2 / 5 | 2000 | [1.00, 3.00] | 20 s |"
+                 1.00 (s1), 3.00 (s2) | 2 of 5 | 2000 | [1.00, 3.00] | 20 s |"
             ),
             "{md}"
         );
         assert!(
-            md.contains("| MLP | Independent | `traffic-medium-independent-mlp` | 20.6 +- 14.1 | 20.00 | 20.00 (s1) | 1 / 1 | 1000 | - | 10 s |"),
+            md.contains("| MLP | Independent | `traffic-medium-independent-mlp` | 20.6 +- 14.1 | 20.00 | 20.00 (s1) | 1 | 1000 | - | 10 s |"),
             "{md}"
         );
-        assert!(md.contains("| RNN | Fully-connected | `traffic-medium-fc-rnn` | 34.8 +- 19.7 | - | - | 0 / 1 | 0 | - | - |"), "{md}");
+        assert!(md.contains("| RNN | Fully-connected | `traffic-medium-fc-rnn` | 34.8 +- 19.7 | - | - | 0 of 1 | 0 | - | - |"), "{md}");
         assert!(
             md.contains("| MLP | CommNet (2.00) | CommNet (2.2) | (2 of 4 measured) |"),
             "{md}"

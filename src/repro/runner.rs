@@ -51,20 +51,18 @@ pub enum Training {
 }
 
 /// Brings the run of `cfg` under `dir` to its end and evaluates it, unless the records already
-/// hold both. `train` false only evaluates finished runs (nothing is created or resumed).
+/// hold both.
 pub fn ensure(
     dir: &Path,
     cfg: &ExperimentConfig,
     threads: usize,
-    train: bool,
     stop: &AtomicBool,
     progress: &mut dyn FnMut(&Progress<'_>),
-) -> Result<Option<Outcome>, ReproError> {
+) -> Result<Outcome, ReproError> {
     let index = RunIndex::scan(dir);
     let found = index.find(cfg).cloned();
     let (run_id, training) = match found {
         Some(r) if is_finished(&r.run, &r.cfg) => (r.run.id().to_string(), Training::AlreadyDone),
-        _ if !train => return Ok(None),
         Some(r) => {
             let path = r.run.path().to_string_lossy().into_owned();
             let mut s = Session::resume(dir, &path, threads)?;
@@ -92,11 +90,11 @@ pub fn ensure(
         }
     };
     if training == Training::Stopped {
-        return Ok(Some(Outcome {
+        return Ok(Outcome {
             run_id,
             training,
             evaluated: false,
-        }));
+        });
     }
     let s = Session::open(dir, &run_id, threads)?;
     let episodes = s.trainer.cfg.train.eval_episodes;
@@ -106,11 +104,11 @@ pub fn ensure(
     } else {
         false
     };
-    Ok(Some(Outcome {
+    Ok(Outcome {
         run_id,
         training,
         evaluated,
-    }))
+    })
 }
 
 /// Trains to the end or to `stop`; true when the end was reached.
