@@ -28,10 +28,11 @@ const KEY_METRICS: &[(&str, bool)] = &[
 /// Evaluation fields that are not a measure of the policy.
 const EVAL_BOOKKEEPING: &[&str] = &["epoch", "eval_seed", "episodes", "hardness"];
 
+/// A count as an integer, any other number to 4 decimals.
 fn num(v: Option<&Value>) -> String {
-    match v.and_then(Value::as_f64) {
-        Some(x) if x.fract() == 0.0 && x.abs() < 1e12 => format!("{x:.0}"),
-        Some(x) => format!("{x:.4}"),
+    match v {
+        Some(Value::Number(n)) if n.is_u64() || n.is_i64() => n.to_string(),
+        Some(v) => v.as_f64().map_or_else(|| "-".into(), |x| format!("{x:.4}")),
         None => "-".into(),
     }
 }

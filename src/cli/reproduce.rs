@@ -271,7 +271,7 @@ pub fn sweep(records: &Path, a: &SweepArgs) -> Result<()> {
             let t = threads(r.threads)?;
             let stop = super::commands::install_ctrlc();
             let mut bar = ProgressLine::new();
-            let prefix = format!("[run {}/{}]", r.index, lines.len());
+            let prefix = format!("[plan line {} of {}]", r.index, lines.len());
             let o = ensure_line(records, line, t, &stop, &mut |p| bar.show(&prefix, p))?;
             bar.clear();
             outln!(

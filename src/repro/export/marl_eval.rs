@@ -13,10 +13,10 @@
 //! task's fields that tell variants apart (`medium-vision1`, `agents5-vision1`); ALGORITHM the
 //! model (`comm_net-mlp`, with the communication range and a training method other than
 //! REINFORCE appended); RUN `seed_N`. Each epoch is one step: `step_count` the episodes trained
-//! so far, `elapsed_time` the training seconds so far, and every task metric of the epoch as a
-//! one-element list (the epoch's mean; the timing figures are left out). `absolute_metrics`
-//! holds the run's latest evaluation of its final epoch (one-element lists of its numbers), or,
-//! for a run never evaluated, its last epoch's metrics.
+//! so far, `elapsed_time` the training seconds so far, and the epoch's means of the metrics the
+//! evaluation reports (success, failure, reward, score, ...), each a one-element list.
+//! `absolute_metrics` holds the run's latest evaluation of its final epoch (one-element lists of
+//! its numbers), or, for a run never evaluated, its last epoch's metrics.
 
 use super::RunHistory;
 use serde_json::{Map, Value};
@@ -87,8 +87,20 @@ fn listed(m: &Map<String, Value>, skip: &[&str]) -> Map<String, Value> {
         .collect()
 }
 
-/// One run's steps and absolute metrics.
+/// One run's steps and absolute metrics. The steps carry the metrics the absolute ones do (the
+/// evaluation's measures), as marl-eval's data checks want the same metrics throughout.
 fn run_entry(run: &RunHistory) -> Map<String, Value> {
+    let final_epoch = run.metrics.last().and_then(|m| m.get("epoch")).cloned();
+    let eval = run
+        .evals
+        .iter()
+        .rev()
+        .find(|e| final_epoch.is_some() && e.get("epoch") == final_epoch.as_ref());
+    let absolute = match (eval, run.metrics.last()) {
+        (Some(e), _) => listed(e, NOT_EVAL_METRICS),
+        (None, Some(m)) => listed(m, NOT_METRICS),
+        (None, None) => Map::new(),
+    };
     let per_update = run
         .config
         .pointer("/train/episodes_per_update")
@@ -101,20 +113,13 @@ fn run_entry(run: &RunHistory) -> Map<String, Value> {
         step.insert("step_count".into(), Value::from(updates * per_update));
         let elapsed = m.get("wall_s").cloned().unwrap_or(Value::from(0.0));
         step.insert("elapsed_time".into(), elapsed);
-        step.extend(listed(m, NOT_METRICS));
+        step.extend(
+            listed(m, NOT_METRICS)
+                .into_iter()
+                .filter(|(name, _)| absolute.contains_key(name)),
+        );
         steps.insert(format!("step_{k}"), Value::Object(step));
     }
-    let final_epoch = run.metrics.last().and_then(|m| m.get("epoch")).cloned();
-    let eval = run
-        .evals
-        .iter()
-        .rev()
-        .find(|e| final_epoch.is_some() && e.get("epoch") == final_epoch.as_ref());
-    let absolute = match (eval, run.metrics.last()) {
-        (Some(e), _) => listed(e, NOT_EVAL_METRICS),
-        (None, Some(m)) => listed(m, NOT_METRICS),
-        (None, None) => Map::new(),
-    };
     steps.insert("absolute_metrics".into(), Value::Object(absolute));
     steps
 }
@@ -159,8 +164,11 @@ mod tests {
         assert_eq!(r["step_1"]["step_count"], 32);
         assert_eq!(r["step_1"]["elapsed_time"], 3.0);
         assert_eq!(r["step_1"]["failure"], serde_json::json!([0.25]));
-        assert_eq!(r["step_1"]["curriculum_value"], serde_json::json!([0.3]));
         assert!(r["step_1"].get("wall_s").is_none() && r["step_1"].get("epoch").is_none());
+        assert!(
+            r["step_1"].get("curriculum_value").is_none(),
+            "only the evaluation's measures"
+        );
         assert_eq!(r["absolute_metrics"]["failure"], serde_json::json!([0.125]));
         assert!(r["absolute_metrics"].get("eval_seed").is_none());
         assert_eq!(r.as_object().unwrap().len(), 3);
