@@ -188,12 +188,18 @@ pub fn render(table: &Table, cells: &[CellSummary], overrides: &[String]) -> Str
 fn ordering(table: &Table, cells: &[CellSummary]) -> String {
     let m = table.metric;
     let better = |a: f64, b: f64| if m.lower_is_better() { a < b } else { a > b };
+    // The best value and every model that reaches it (a tie names them all).
     let best = |xs: Vec<(&'static str, f64)>| {
-        xs.into_iter()
-            .fold(None::<(&str, f64)>, |acc, (r, v)| match acc {
-                Some((_, bv)) if !better(v, bv) => acc,
-                _ => Some((r, v)),
-            })
+        let top = xs
+            .iter()
+            .map(|(_, v)| *v)
+            .reduce(|a, b| if better(b, a) { b } else { a })?;
+        let rows: Vec<&str> = xs
+            .iter()
+            .filter(|(_, v)| *v == top)
+            .map(|(r, _)| *r)
+            .collect();
+        Some((rows.join(" = "), top))
     };
     let mut s = String::from(
         "\n## Ordering\n\nThe best model of each column, here and in the paper.\n\n\
@@ -221,10 +227,11 @@ fn ordering(table: &Table, cells: &[CellSummary]) -> String {
                 .collect(),
         );
         let measured = here.iter().filter(|c| c.mean.is_some()).count();
-        let shown = |b: Option<(&str, f64)>, f: &dyn Fn(f64) -> String| {
-            b.map_or_else(|| "-".to_string(), |(r, v)| format!("{r} ({})", f(v)))
+        let shown = |b: &Option<(String, f64)>, f: &dyn Fn(f64) -> String| {
+            b.as_ref()
+                .map_or_else(|| "-".to_string(), |(r, v)| format!("{r} ({})", f(*v)))
         };
-        let same = match (ours, paper) {
+        let same = match (&ours, &paper) {
             _ if measured < here.len() => format!("({measured} of {} measured)", here.len()),
             (Some((a, _)), Some((b, _))) => if a == b { "yes" } else { "no" }.to_string(),
             _ => "-".to_string(),
@@ -232,8 +239,8 @@ fn ordering(table: &Table, cells: &[CellSummary]) -> String {
         let _ = writeln!(
             s,
             "| {col} | {} | {} | {same} |",
-            shown(ours, &|v| num(m, v)),
-            shown(paper, &|v| v.to_string())
+            shown(&ours, &|v| num(m, v)),
+            shown(&paper, &|v| v.to_string())
         );
         any = true;
     }
@@ -284,6 +291,7 @@ mod tests {
             .map(|c| match c.id.as_str() {
                 "medium-commnet-mlp" => summary(&t, &c.id, &[0.01, 0.03]),
                 "medium-independent-mlp" => summary(&t, &c.id, &[0.2]),
+                "medium-fc-lstm" | "medium-commnet-lstm" => summary(&t, &c.id, &[0.05]),
                 _ => summary(&t, &c.id, &[]),
             })
             .collect();
@@ -303,6 +311,12 @@ mod tests {
         assert!(
             md.contains("| MLP | CommNet (2.00) | CommNet (2.2) | (2 of 4 measured) |"),
             "{md}"
+        );
+        assert!(
+            md.contains(
+                "| LSTM | Fully-connected = CommNet (5.00) | CommNet (1.6) | (2 of 4 measured) |"
+            ),
+            "a tie names both: {md}"
         );
         assert!(md.contains("`commnet reproduce table2`"));
         assert_eq!(

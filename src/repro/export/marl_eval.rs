@@ -16,7 +16,8 @@
 //! so far, `elapsed_time` the training seconds so far, and the epoch's means of the metrics the
 //! evaluation reports (success, failure, reward, score, ...), each a one-element list.
 //! `absolute_metrics` holds the run's latest evaluation of its final epoch (one-element lists of
-//! its numbers), or, for a run never evaluated, its last epoch's metrics.
+//! its numbers), or, for a run never evaluated, its last epoch's metrics, and the whole training
+//! time as `elapsed_time` (marl-eval's `DiagnoseData` wants the same keys in every step).
 
 use super::RunHistory;
 use serde_json::{Map, Value};
@@ -120,6 +121,13 @@ fn run_entry(run: &RunHistory) -> Map<String, Value> {
         );
         steps.insert(format!("step_{k}"), Value::Object(step));
     }
+    // Every step carries `elapsed_time`, and marl-eval's data check wants one set of keys in
+    // every step, the absolute one included: there it is the whole training time.
+    let mut absolute = absolute;
+    if let Some(last) = run.metrics.last() {
+        let elapsed = last.get("wall_s").cloned().unwrap_or(Value::from(0.0));
+        absolute.insert("elapsed_time".into(), elapsed);
+    }
     steps.insert("absolute_metrics".into(), Value::Object(absolute));
     steps
 }
@@ -171,6 +179,13 @@ mod tests {
         );
         assert_eq!(r["absolute_metrics"]["failure"], serde_json::json!([0.125]));
         assert!(r["absolute_metrics"].get("eval_seed").is_none());
+        assert_eq!(r["absolute_metrics"]["elapsed_time"], 3.0);
+        let keys = |k: &str| {
+            let mut v: Vec<&String> = r[k].as_object().unwrap().keys().collect();
+            v.retain(|n| *n != "step_count");
+            v
+        };
+        assert_eq!(keys("step_0"), keys("absolute_metrics"));
         assert_eq!(r.as_object().unwrap().len(), 3);
         let mut twin = run.clone();
         twin.id = "again".into();
