@@ -211,8 +211,8 @@ pub fn reproduce(records: &Path, a: &ReproduceArgs) -> Result<()> {
         let t = threads(a.threads)?;
         let lines = plan::plan(&table, a.seeds, &a.only, &a.sets)?;
         if !run_lines(records, &lines, t)? {
-            outln!("stopped before the table was written; run the same command to resume");
-            return Ok(());
+            // Non-zero, so that a script or job runner knows the table was not written.
+            bail!("stopped before the table was written; run the same command to resume");
         }
     } else {
         // Refuse the same typos a training would.
@@ -280,6 +280,13 @@ pub fn sweep(records: &Path, a: &SweepArgs) -> Result<()> {
                 line.seed,
                 outcome_text(&o)
             );
+            if o.training == Training::Stopped {
+                // Non-zero, so that a job array or `parallel --resume-failed` runs the line again.
+                bail!(
+                    "plan line {} stopped before its end; run it again to resume",
+                    r.index
+                );
+            }
         }
     }
     Ok(())

@@ -64,8 +64,7 @@ pub fn ensure(
     let (run_id, training) = match found {
         Some(r) if is_finished(&r.run, &r.cfg) => (r.run.id().to_string(), Training::AlreadyDone),
         Some(r) => {
-            let path = r.run.path().to_string_lossy().into_owned();
-            let mut s = Session::resume(dir, &path, threads)?;
+            let mut s = Session::resume(dir, r.run.id(), threads)?;
             let done = train_session(&mut s, stop, progress)?;
             (
                 s.run.id().to_string(),
