@@ -3,6 +3,7 @@
 
 use commnet::repro::export::tensorboard::read_events;
 use commnet::repro::records::cell_config;
+use commnet::runs::{RunDir, RunLock};
 use commnet::session::{Session, TrainOutcome};
 use serde_json::Value;
 use std::collections::BTreeMap;
@@ -212,6 +213,19 @@ fn a_sweep_stopped_mid_run_resumes_it_without_redoing_finished_runs() {
 
     let mut two = only.to_vec();
     two.extend(["--seeds", "2"]);
+    // While another process trains it, the run is left to that process.
+    let held = RunLock::acquire(&RunDir::open(&runs.join("levers-commnet-supervised-s2")).unwrap())
+        .unwrap();
+    let log = reproduce(&runs, &out, &two);
+    assert!(
+        log.contains("levers-commnet-supervised-s2: being trained by another process; left to it"),
+        "{log}"
+    );
+    assert_eq!(
+        lines(&runs.join("levers-commnet-supervised-s2/metrics.jsonl")).len(),
+        1
+    );
+    drop(held);
     let log = reproduce(&runs, &out, &two);
     assert!(
         log.contains("levers-commnet-supervised-s1: already trained, evaluation on record"),

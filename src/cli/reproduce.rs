@@ -141,10 +141,11 @@ fn outcome_text(o: &Outcome) -> String {
         Training::Trained => "trained",
         Training::Resumed => "resumed and trained to its end",
         Training::Stopped => "stopped (checkpoint saved; the same command resumes it)",
+        Training::Busy => "being trained by another process; left to it",
     };
     let eval = if o.evaluated {
         ", evaluated"
-    } else if o.training == Training::Stopped {
+    } else if matches!(o.training, Training::Stopped | Training::Busy) {
         ""
     } else {
         ", evaluation on record"
@@ -280,7 +281,7 @@ pub fn sweep(records: &Path, a: &SweepArgs) -> Result<()> {
                 line.seed,
                 outcome_text(&o)
             );
-            if o.training == Training::Stopped {
+            if matches!(o.training, Training::Stopped | Training::Busy) {
                 // Non-zero, so that a job array or `parallel --resume-failed` runs the line again.
                 bail!(
                     "plan line {} stopped before its end; run it again to resume",

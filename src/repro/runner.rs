@@ -8,7 +8,8 @@
 
 use super::ReproError;
 use super::records::{EVAL_SEED, RunIndex, final_eval, is_finished};
-use crate::session::{Session, TrainOutcome};
+use crate::runs::RunError;
+use crate::session::{Session, SessionError, TrainOutcome};
 use crate::train::ExperimentConfig;
 use std::path::Path;
 use std::sync::atomic::AtomicBool;
@@ -48,6 +49,9 @@ pub enum Training {
     Resumed,
     /// Stopped on request before its end (checkpoint saved; a later call resumes it).
     Stopped,
+    /// Unfinished and being trained by another process (it holds the run's writer lock): left
+    /// to it, and counted as unfinished until it ends.
+    Busy,
 }
 
 /// Brings the run of `cfg` under `dir` to its end and evaluates it, unless the records already
@@ -64,7 +68,16 @@ pub fn ensure(
     let (run_id, training) = match found {
         Some(r) if is_finished(&r.run, &r.cfg) => (r.run.id().to_string(), Training::AlreadyDone),
         Some(r) => {
-            let mut s = Session::resume(dir, r.run.id(), threads)?;
+            let mut s = match Session::resume(dir, r.run.id(), threads) {
+                Err(SessionError::Run(RunError::Locked { .. })) => {
+                    return Ok(Outcome {
+                        run_id: r.run.id().to_string(),
+                        training: Training::Busy,
+                        evaluated: false,
+                    });
+                }
+                s => s?,
+            };
             let done = train_session(&mut s, stop, progress)?;
             (
                 s.run.id().to_string(),
