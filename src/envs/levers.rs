@@ -196,7 +196,8 @@ impl EnvView for Levers {
         }
     }
 
-    /// One line per agent: its ID and, once pulled, its lever drawn on a row of m levers.
+    /// One line per agent: its ID and, once pulled, its lever drawn on a row of m levers. Agents
+    /// are numbered from 1, as every view numbers them; levers keep their action index `L0..`.
     fn render(&self) -> TextGrid {
         let m = self.cfg.levers;
         let width = 16 + 3 * m;
@@ -213,7 +214,7 @@ impl EnvView for Levers {
             g.put_str(
                 row,
                 0,
-                &format!("agent {j} id {id:>3}"),
+                &format!("agent {} id {id:>3}", j + 1),
                 CellStyle::Car {
                     color_index: j as u8,
                 },
@@ -273,6 +274,18 @@ mod tests {
         let scene = g.view().scene();
         assert_eq!(scene.map, None);
         assert_eq!(scene.action_names, ["L0", "L1", "L2"]);
+    }
+
+    #[test]
+    fn the_grid_numbers_agents_from_one() {
+        let mut g = Levers::new(LeversConfig::default());
+        g.reset(3);
+        g.ids.copy_from_slice(&[40, 7, 300, 7, 12]);
+        let text = g.view().render().to_string();
+        let rows: Vec<&str> = text.lines().collect();
+        assert!(rows[1].starts_with("agent 1 id  40"), "{text}");
+        assert!(rows[5].starts_with("agent 5 id  12"), "{text}");
+        assert!(!text.contains("agent 0"), "{text}");
     }
 
     #[test]
