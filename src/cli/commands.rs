@@ -85,36 +85,32 @@ pub fn train(dir: &Path, a: &TrainArgs) -> Result<()> {
     let upe = session.trainer.cfg.train.updates_per_epoch;
     let quiet = a.quiet;
     let started = Instant::now();
-    let mut last_print = Instant::now();
+    // The status line's clock and ETA cover this session's share of the run.
+    let status = std::cell::RefCell::new(super::status::StatusLine::stderr(quiet));
+    let first = session.trainer.epoch as f64;
     let stop_on_closed_pipe = stop.clone();
     let outcome = session.train(
         &stop,
         |m, _| {
             // A closed pipe (`| head`) stops training as Ctrl-C does: checkpoint saved, quietly.
-            let shown = out::try_line(format_args!(
-                "epoch {:>4}/{epochs}  score {:.3}{}  success {:.3}  reward {:>8.3}  base.loss {:.4}{}  {:.0} ep/s  {:.0} agent-steps/s  {:.1}s",
-                m.epoch,
-                m.score,
-                if (m.paper_score - m.score).abs() > 1e-12 { format!(" (paper {:.3})", m.paper_score) } else { String::new() },
-                m.success,
-                m.reward,
-                m.baseline_loss,
-                m.curriculum_value.map(|v| format!("  curric {v:.3}")).unwrap_or_default(),
-                m.episodes_per_s,
-                m.agent_steps_per_s,
-                m.wall_s
-            ));
+            status.borrow_mut().clear();
+            let shown = out::try_line(format_args!("{}", epoch_line(m, epochs)));
             if !shown {
                 stop_on_closed_pipe.store(true, Ordering::SeqCst);
             }
         },
-        |_, i, _| {
-            if !quiet && last_print.elapsed().as_secs_f64() > 2.0 {
-                eprint!("\r  update {i}/{upe}  ");
-                last_print = Instant::now();
-            }
+        |tr, i, _| {
+            let done = (tr.epoch as f64 + i as f64 / upe.max(1) as f64 - first)
+                / (epochs as f64 - first).max(1.0);
+            status.borrow_mut().show(&format!(
+                "  epoch {}/{epochs}  update {i}/{upe}  elapsed {}  remaining {}",
+                tr.epoch + 1,
+                super::status::hms(started.elapsed().as_secs_f64()),
+                super::status::eta(started, done),
+            ));
         },
     )?;
+    status.borrow_mut().clear();
     match outcome {
         TrainOutcome::Finished => outln!(
             "finished {} epochs in {:.1}s; run saved in {}",
@@ -130,6 +126,31 @@ pub fn train(dir: &Path, a: &TrainArgs) -> Result<()> {
         ),
     }
     Ok(())
+}
+
+/// The line `commnet train` prints after each epoch. Where the paper's text scores a task by
+/// another formula than the code (levers: distinct / m against the code's (distinct - 1) /
+/// (m - 1)), that value follows, named as the formula it is.
+pub fn epoch_line(m: &commnet::train::EpochMetrics, epochs: usize) -> String {
+    format!(
+        "epoch {:>4}/{epochs}  score {:.3}{}  success {:.3}  reward {:>8.3}  base.loss {:.4}{}  {:.0} ep/s  {:.0} agent-steps/s  {:.1}s",
+        m.epoch,
+        m.score,
+        if (m.paper_score - m.score).abs() > 1e-12 {
+            format!(" (by the paper's formula {:.3})", m.paper_score)
+        } else {
+            String::new()
+        },
+        m.success,
+        m.reward,
+        m.baseline_loss,
+        m.curriculum_value
+            .map(|v| format!("  curric {v:.3}"))
+            .unwrap_or_default(),
+        m.episodes_per_s,
+        m.agent_steps_per_s,
+        m.wall_s
+    )
 }
 
 pub fn eval(dir: &Path, a: &EvalArgs) -> Result<()> {
@@ -358,7 +379,26 @@ pub fn analyze(dir: &Path, a: &AnalyzeArgs) -> Result<()> {
             ..AnalyzeOptions::default()
         };
         let t0 = Instant::now();
-        let file = analyze(&s.trainer, s.run.id(), &opts)?;
+        // No progress comes out of the analysis: the status line's estimate is the time of
+        // two episodes, scaled to the episodes it plays.
+        let n = match s.trainer.cfg.task {
+            TaskConfig::Levers(_) => opts.episodes.unwrap_or(500),
+            TaskConfig::Traffic(_) => opts.episodes.unwrap_or(100) + opts.probe_episodes,
+            _ => 0,
+        };
+        let t_ep = Instant::now();
+        if n > 0 {
+            commnet::analysis::record::record_episodes(&s.trainer, 2, opts.eval_seed, 1.0, &[]);
+        }
+        let per_episode = t_ep.elapsed().as_secs_f64() / 2.0;
+        let ticker = super::status::Ticker::start(
+            format!("analysing {}", s.run.id()),
+            per_episode * n as f64,
+            false,
+        );
+        let file = analyze(&s.trainer, s.run.id(), &opts);
+        drop(ticker);
+        let file = file?;
         // The run's own artifact folder, never written through a symbolic link.
         let out_dir = s.run.subdir("analysis")?;
         let saved = file.save(&out_dir)?;
@@ -377,4 +417,26 @@ pub fn analyze(dir: &Path, a: &AnalyzeArgs) -> Result<()> {
         }
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::epoch_line;
+
+    #[test]
+    fn the_epoch_line_names_the_papers_formula_as_a_formula() {
+        let m: commnet::train::EpochMetrics = serde_json::from_value(serde_json::json!({
+            "epoch": 3, "updates": 30, "success": 0.4, "failure": 0.6, "reward": 0.8,
+            "baseline_loss": 0.0, "alive": 5.0, "score": 0.813, "paper_score": 0.85,
+            "xent": 0.0, "hardness": 1.0, "curriculum_value": null, "episodes_per_s": 10.0,
+            "agent_steps_per_s": 50.0, "epoch_s": 1.0, "wall_s": 3.0
+        }))
+        .unwrap();
+        let l = epoch_line(&m, 10);
+        assert!(
+            l.contains("score 0.813 (by the paper's formula 0.850)"),
+            "{l}"
+        );
+        assert!(!l.contains("(paper 0.850)"), "{l}");
+    }
 }

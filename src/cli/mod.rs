@@ -7,6 +7,7 @@ pub mod out;
 pub mod bench;
 mod bench_reference;
 pub mod commands;
+pub mod status;
 
 use clap::{Parser, Subcommand};
 use std::path::PathBuf;
