@@ -13,6 +13,145 @@ fn epoch_on(screen: &str) -> Option<usize> {
     rest.split('/').next()?.trim().parse().ok()
 }
 
+/// The binary's TUI in a 120x36 pseudo-terminal on a fresh runs folder: its writer, a screen
+/// reader, and the child.
+struct Tui {
+    parser: Arc<Mutex<vt100::Parser>>,
+    writer: Box<dyn Write + Send>,
+    child: Box<dyn portable_pty::Child + Send + Sync>,
+    _dir: tempfile::TempDir,
+}
+
+impl Tui {
+    fn start(sets: &[&str]) -> Tui {
+        let dir = tempfile::tempdir().unwrap();
+        let pair = native_pty_system()
+            .openpty(PtySize {
+                rows: 36,
+                cols: 120,
+                pixel_width: 0,
+                pixel_height: 0,
+            })
+            .expect("a pseudo-terminal");
+        let mut cmd = CommandBuilder::new(env!("CARGO_BIN_EXE_commnet"));
+        cmd.args([
+            "--dir",
+            dir.path().to_str().unwrap(),
+            "tui",
+            "--threads",
+            "1",
+        ]);
+        for s in sets {
+            cmd.args(["--set", s]);
+        }
+        cmd.env("TERM", "xterm-256color");
+        let child = pair.slave.spawn_command(cmd).expect("spawn the binary");
+        drop(pair.slave);
+        let parser = Arc::new(Mutex::new(vt100::Parser::new(
+            std::num::NonZeroU16::new(36).unwrap(),
+            std::num::NonZeroU16::new(120).unwrap(),
+            0,
+        )));
+        let mut reader = pair.master.try_clone_reader().unwrap();
+        let p2 = parser.clone();
+        std::thread::spawn(move || {
+            let mut buf = [0u8; 8192];
+            while let Ok(n) = reader.read(&mut buf) {
+                if n == 0 {
+                    break;
+                }
+                p2.lock().unwrap().process(&buf[..n]);
+            }
+        });
+        let writer = pair.master.take_writer().unwrap();
+        Tui {
+            parser,
+            writer,
+            child,
+            _dir: dir,
+        }
+    }
+
+    fn screen(&self) -> String {
+        self.parser.lock().unwrap().screen().contents()
+    }
+
+    fn keys(&mut self, k: &[u8]) {
+        self.writer.write_all(k).unwrap();
+        self.writer.flush().unwrap();
+    }
+
+    fn wait(&self, what: &str, secs: u64, cond: impl Fn(&str) -> bool) -> String {
+        let start = Instant::now();
+        loop {
+            let s = self.screen();
+            if cond(&s) {
+                return s;
+            }
+            assert!(
+                start.elapsed() < Duration::from_secs(secs),
+                "timed out waiting for {what}; screen:\n{s}"
+            );
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    }
+}
+
+impl Drop for Tui {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+    }
+}
+
+/// (step, last step) of the live episode on screen.
+fn live_step(screen: &str) -> Option<(usize, usize)> {
+    let i = screen.find("step ")?;
+    let (t, rest) = screen[i + 5..].split_once('/')?;
+    let last: String = rest.chars().take_while(|c| c.is_ascii_digit()).collect();
+    Some((t.trim().parse().ok()?, last.parse().ok()?))
+}
+
+/// Seconds of the `elapsed h:mm:ss` clock on screen.
+fn elapsed_on(screen: &str) -> Option<u64> {
+    let i = screen.find("elapsed ")?;
+    let hms: Vec<u64> = screen[i + 8..]
+        .split_whitespace()
+        .next()?
+        .split(':')
+        .map(|x| x.parse().ok())
+        .collect::<Option<_>>()?;
+    (hms.len() == 3).then(|| hms[0] * 3600 + hms[1] * 60 + hms[2])
+}
+
+#[test]
+fn training_in_the_real_binary_a_live_episode_plays_to_its_last_step_and_the_clock_runs() {
+    let mut tui = Tui::start(&["train.episodes_per_update=8", "train.updates_per_epoch=4"]);
+    tui.wait("the ready screen", 120, |s| s.contains("READY: press t"));
+    // Fastest animation that still shows every step (x4: one step per 100 ms tick).
+    tui.keys(b"t+++");
+    let first = tui.wait("training", 120, |s| {
+        s.contains("TRAINING") && s.contains("speed x4")
+    });
+    let t0 = elapsed_on(&first).expect("a clock");
+    let last = tui.wait("the live episode's last step", 60, |s| {
+        live_step(s).is_some_and(|(t, n)| t == n && n > 10)
+    });
+    assert!(last.contains("episode: "), "{last}");
+    let later = tui.wait("the clock to advance", 30, |s| {
+        elapsed_on(s).is_some_and(|e| e >= t0 + 2)
+    });
+    println!("training:\n{first}\nlast step:\n{last}\nlater:\n{later}");
+    tui.keys(b"q");
+    let start = Instant::now();
+    while tui.child.try_wait().unwrap().is_none() {
+        assert!(
+            start.elapsed() < Duration::from_secs(60),
+            "the binary did not quit"
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    }
+}
+
 #[test]
 fn the_real_binary_trains_in_a_terminal_and_quits_with_a_checkpoint() {
     let dir = tempfile::tempdir().unwrap();

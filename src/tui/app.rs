@@ -2,13 +2,18 @@
 //! of this state.
 
 use super::analysis_view::AnalysisView;
+use super::browse::RunSort;
+pub use super::eta::Eta;
+use super::mouse::Hits;
 use super::player::Player;
+use super::theme::Theme;
 use super::worker::{Control, Snapshot, Source, Worker, WorkerState};
 use crate::analysis::record::Recording;
 use crate::runs::{RunDir, RunListing, list_runs};
 use crate::session::Session;
 use crate::train::{EpochMetrics, ExperimentConfig, Trainer};
 use ratatui::crossterm::event::{KeyCode, KeyEvent, KeyModifiers};
+use std::cell::RefCell;
 use std::path::PathBuf;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
@@ -88,63 +93,28 @@ pub struct App {
     /// loop) to bound it.
     pub help_scroll: u16,
     pub term_height: u16,
+    /// Where the last frame drew what a click selects (see [`super::mouse`]).
+    pub hits: RefCell<Hits>,
+    /// The Runs list's filter text, whether it is being typed, and its sort order.
+    pub run_filter: String,
+    pub filter_edit: bool,
+    pub run_sort: RunSort,
+    pub sort_desc: bool,
+    /// Colours (dark or light terminal).
+    pub theme: Theme,
+    /// Weight of the charts' exponential smoothing (0: off), as TensorBoard's slider.
+    pub smoothing: f64,
+    /// The message on show and the tick it appeared at: it fades after [`MESSAGE_TICKS`].
+    message_seen: (Option<String>, u64),
+    /// The newest unfinished saved run, offered for resuming on the READY screen.
+    pub resume_offer: Option<String>,
 }
 
-/// Remaining training time, from the progress rate smoothed over updates.
-///
-/// Over the first [`Eta::SETTLED_S`] training seconds of a session the rate is the progress
-/// made since it started over the time taken (and the estimate is flagged as a guess); after
-/// that, an exponential average with a [`Eta::TAU_S`] time constant, so one slow update does
-/// not swing it while a slower curriculum stage still shows within a minute or so.
-#[derive(Clone, Debug, Default)]
-pub struct Eta {
-    start: Option<(f64, f64)>,
-    last: (f64, f64),
-    rate: Option<f64>,
-    /// Training seconds the rate has been measured over.
-    pub measured_s: f64,
-}
+/// Ticks (of ~100 ms) a status message stays.
+pub const MESSAGE_TICKS: u64 = 60;
 
-impl Eta {
-    /// Seconds of measurement below which the estimate is shown as a guess.
-    pub const SETTLED_S: f64 = 20.0;
-    /// Time constant of the smoothing, in training seconds.
-    pub const TAU_S: f64 = 30.0;
-
-    /// Feed a running snapshot: `elapsed` training seconds at `progress` (0..1).
-    pub fn update(&mut self, elapsed: f64, progress: f64) {
-        let Some((e0, p0)) = self.start else {
-            self.start = Some((elapsed, progress));
-            self.last = (elapsed, progress);
-            return;
-        };
-        let (dt, dp) = (elapsed - self.last.0, progress - self.last.1);
-        if dt <= 1e-6 || dp < 0.0 {
-            return;
-        }
-        self.last = (elapsed, progress);
-        self.measured_s = elapsed - e0;
-        match self.rate {
-            Some(r) if self.measured_s >= Self::SETTLED_S => {
-                let alpha = 1.0 - (-dt / Self::TAU_S).exp();
-                self.rate = Some(r + alpha * (dp / dt - r));
-            }
-            _ => {
-                let r = (progress - p0) / self.measured_s;
-                self.rate = (r > 0.0).then_some(r);
-            }
-        }
-    }
-
-    /// (seconds remaining at `progress`, whether it is still a guess).
-    pub fn remaining(&self, progress: f64) -> Option<(f64, bool)> {
-        let r = self.rate.filter(|r| *r > 0.0)?;
-        Some((
-            (1.0 - progress).max(0.0) / r,
-            self.measured_s < Self::SETTLED_S,
-        ))
-    }
-}
+/// The smoothing weights `e` cycles through.
+pub const SMOOTHING: [f64; 4] = [0.0, 0.6, 0.9, 0.99];
 
 /// What the Analysis view says of a run without a saved analysis.
 pub fn no_analysis(id: &str) -> String {
@@ -194,6 +164,15 @@ impl App {
             player_epoch: 0,
             help_scroll: 0,
             term_height: crate::tui::ui::MIN_HEIGHT,
+            hits: RefCell::new(Hits::default()),
+            run_filter: String::new(),
+            filter_edit: false,
+            run_sort: RunSort::default(),
+            sort_desc: false,
+            theme: Theme::default(),
+            smoothing: 0.0,
+            message_seen: (None, 0),
+            resume_offer: None,
         };
         app.refresh_runs();
         match open {
@@ -202,6 +181,7 @@ impl App {
                 app.worker = Some(Worker::spawn(Source::Resume { dir, run }, threads));
             }
             None => {
+                app.resume_offer = app.last_unfinished_run();
                 if let Ok(t) = Trainer::new(cfg.clone(), 1) {
                     app.player = Some(Player::new(t, format!("{} (untrained)", cfg.name), 0));
                 }
@@ -280,6 +260,12 @@ impl App {
     /// the newest episode the trainer sent starts from its first frame.
     pub fn on_tick(&mut self) {
         self.tick += 1;
+        if self.message != self.message_seen.0 {
+            self.message_seen = (self.message.clone(), self.tick);
+        } else if self.tick - self.message_seen.1 >= MESSAGE_TICKS {
+            self.message = None;
+            self.message_seen.0 = None;
+        }
         let frames = self
             .live
             .as_ref()
@@ -337,6 +323,24 @@ impl App {
             })
             .collect();
         self.run_sel = self.run_sel.min(self.runs.len().saturating_sub(1));
+        self.sort_runs();
+    }
+
+    /// The newest saved run that stopped, paused or was interrupted before its last epoch.
+    fn last_unfinished_run(&self) -> Option<String> {
+        self.runs
+            .iter()
+            .filter_map(|r| Some((r, r.listing.summary.as_ref().ok()?)))
+            .filter(|(_, s)| {
+                s.damage.is_none()
+                    && matches!(s.state_label(), "stopped" | "paused" | "interrupted")
+            })
+            .max_by_key(|(_, s)| {
+                s.status
+                    .as_ref()
+                    .map_or(s.modified_unix, |x| x.updated_unix)
+            })
+            .map(|(r, _)| r.listing.id.clone())
     }
 
     fn open_run(&mut self, run: &str) {
@@ -418,6 +422,9 @@ impl App {
             }
             return;
         }
+        if self.filter_edit {
+            return self.filter_key(k);
+        }
         if self.confirm_delete {
             self.confirm_delete = false;
             if k.code == KeyCode::Char('y') {
@@ -437,6 +444,10 @@ impl App {
             KeyCode::Char('2') => self.set_tab(Tab::Episode),
             KeyCode::Char('3') => self.set_tab(Tab::Runs),
             KeyCode::Char('4') => self.set_tab(Tab::Analysis),
+            KeyCode::Char('T') => {
+                self.theme = self.theme.next();
+                self.message = Some(format!("colours for a {} terminal", self.theme.name()));
+            }
             KeyCode::Tab => {
                 let i = Tab::ALL.iter().position(|&t| t == self.tab).unwrap_or(0);
                 self.set_tab(Tab::ALL[(i + 1) % Tab::ALL.len()]);
@@ -451,6 +462,21 @@ impl App {
     }
 
     fn train_key(&mut self, k: KeyEvent) {
+        if k.code == KeyCode::Char('e') {
+            let i = SMOOTHING
+                .iter()
+                .position(|&w| w == self.smoothing)
+                .unwrap_or(0);
+            self.smoothing = SMOOTHING[(i + 1) % SMOOTHING.len()];
+            self.message = Some(format!("chart smoothing {:.2} (e cycles)", self.smoothing));
+            return;
+        }
+        if k.code == KeyCode::Char('r')
+            && matches!(self.worker_state(), Some(WorkerState::Ready))
+            && let Some(id) = self.resume_offer.clone()
+        {
+            return self.resume(&id);
+        }
         let Some(w) = &self.worker else { return };
         let state = self.snapshot.as_ref().map(|s| s.state.clone());
         match k.code {
@@ -564,8 +590,17 @@ impl App {
     fn runs_key(&mut self, k: KeyEvent) {
         let n = self.runs.len();
         match k.code {
-            KeyCode::Down | KeyCode::Char('j') if n > 0 => self.run_sel = (self.run_sel + 1) % n,
-            KeyCode::Up | KeyCode::Char('k') if n > 0 => self.run_sel = (self.run_sel + n - 1) % n,
+            KeyCode::Down | KeyCode::Char('j') => self.move_run_sel(1),
+            KeyCode::Up | KeyCode::Char('k') => self.move_run_sel(-1),
+            KeyCode::Char('/') => {
+                self.filter_edit = true;
+                self.message = Some(format!(
+                    "filter: {}_  (type a run, task or model; Enter keeps it, Esc clears it)",
+                    self.run_filter
+                ));
+            }
+            KeyCode::Char('o') => self.sort_key(false),
+            KeyCode::Char('O') => self.sort_key(true),
             KeyCode::Char('R') => self.refresh_runs(),
             KeyCode::Enter => {
                 if let Some(r) = self.runs.get(self.run_sel) {
@@ -581,28 +616,8 @@ impl App {
             }
             KeyCode::Char('r') => {
                 if let Some(r) = self.runs.get(self.run_sel) {
-                    let busy = matches!(self.worker_state(), Some(WorkerState::Running));
-                    if busy {
-                        self.message =
-                            Some("a training is running: pause or finish it first".into());
-                    } else {
-                        let id = r.listing.id.clone();
-                        if let Some(w) = self.worker.take() {
-                            w.shutdown();
-                        }
-                        self.snapshot = None;
-                        let w = Worker::spawn(
-                            Source::Resume {
-                                dir: self.dir.clone(),
-                                run: id.clone(),
-                            },
-                            self.threads,
-                        );
-                        w.send(Control::Resume);
-                        self.worker = Some(w);
-                        self.tab = Tab::Train;
-                        self.message = Some(format!("resuming {id}"));
-                    }
+                    let id = r.listing.id.clone();
+                    self.resume(&id);
                 }
             }
             KeyCode::Char(' ') => {
@@ -627,6 +642,32 @@ impl App {
             }
             _ => {}
         }
+    }
+
+    /// Resume training saved run `id` in the Train view (unless a training is running).
+    pub fn resume(&mut self, id: &str) {
+        if matches!(self.worker_state(), Some(WorkerState::Running)) {
+            self.message = Some("a training is running: pause or finish it first".into());
+            return;
+        }
+        if let Some(w) = self.worker.take() {
+            w.shutdown();
+        }
+        self.snapshot = None;
+        self.live = None;
+        self.eta = Eta::default();
+        self.resume_offer = None;
+        let w = Worker::spawn(
+            Source::Resume {
+                dir: self.dir.clone(),
+                run: id.to_string(),
+            },
+            self.threads,
+        );
+        w.send(Control::Resume);
+        self.worker = Some(w);
+        self.tab = Tab::Train;
+        self.message = Some(format!("resuming {id}"));
     }
 
     /// Load a run's saved analysis into the Analysis view (an unreadable one shows its error).

@@ -4,21 +4,34 @@
 
 pub mod analysis_view;
 pub mod app;
+pub mod browse;
+pub mod eta;
+pub mod mouse;
 pub mod player;
 pub mod theme;
 pub mod ui;
 pub mod worker;
 
 use app::App;
-use ratatui::crossterm::event::{self, Event, KeyEventKind};
+use ratatui::crossterm::event::{
+    self, DisableMouseCapture, EnableMouseCapture, Event, KeyEventKind,
+};
+use ratatui::crossterm::execute;
 use std::time::{Duration, Instant};
 
 /// Run the workbench until the user quits. The terminal is restored on exit and on panic
-/// (`ratatui::init` installs the panic hook).
+/// (`ratatui::init` installs the panic hook; mouse capture is released before it runs).
 pub fn run(mut app: App) -> std::io::Result<()> {
     let mut terminal = ratatui::init();
+    let hook = std::panic::take_hook();
+    std::panic::set_hook(Box::new(move |info| {
+        let _ = execute!(std::io::stdout(), DisableMouseCapture);
+        hook(info);
+    }));
+    execute!(std::io::stdout(), EnableMouseCapture)?;
     let res = event_loop(&mut terminal, &mut app);
     app.quit();
+    let _ = execute!(std::io::stdout(), DisableMouseCapture);
     ratatui::restore();
     res
 }
@@ -43,6 +56,7 @@ fn event_loop(terminal: &mut ratatui::DefaultTerminal, app: &mut App) -> std::io
         if event::poll(Duration::from_millis(40))? {
             match event::read()? {
                 Event::Key(k) if k.kind == KeyEventKind::Press => app.on_key(k),
+                Event::Mouse(m) => app.on_mouse(m),
                 Event::Resize(_, _) => {}
                 _ => {}
             }

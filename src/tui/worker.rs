@@ -39,6 +39,10 @@ pub enum WorkerState {
 pub struct Snapshot {
     pub run_id: Option<String>,
     pub title: String,
+    /// The task's label (`levers`, `traffic`, ...) and whether training is supervised (no
+    /// reward, no baseline: those charts are not drawn).
+    pub task: &'static str,
+    pub supervised: bool,
     pub paper_cell: String,
     pub epoch: usize,
     pub epochs: usize,
@@ -120,6 +124,8 @@ fn snapshot(
     Snapshot {
         run_id: run_id.map(str::to_string),
         title: tr.cfg.name.clone(),
+        task: tr.cfg.task.label(),
+        supervised: tr.cfg.train.method == crate::train::config::Method::Supervised,
         paper_cell: tr.cfg.paper_cell.clone().unwrap_or_default(),
         epoch: tr.epoch,
         epochs: tr.cfg.train.epochs,
@@ -356,6 +362,8 @@ fn fail(stx: &Sender<Snapshot>, msg: String) {
     let _ = stx.send(Snapshot {
         run_id: None,
         title: String::new(),
+        task: "",
+        supervised: false,
         paper_cell: String::new(),
         epoch: 0,
         epochs: 0,

@@ -1,5 +1,6 @@
 //! The episode view: step through an episode by hand, inspect every agent, take the wheel.
 
+use super::fit::{self, Fit};
 use super::grid;
 use crate::tui::app::App;
 use crate::tui::player::agent_number;
@@ -27,7 +28,7 @@ pub fn render(app: &App, f: &mut Frame, area: Rect) {
     let tg = fr.text_grid();
     let gw = (tg.width as u16 + 2).clamp(30, 60);
     let [left, right] =
-        Layout::horizontal([Constraint::Length(gw), Constraint::Min(40)]).areas(area);
+        Layout::horizontal([Constraint::Length(gw), Constraint::Min(30)]).areas(area);
     // Selected agent: outline its vision window and the agents it hears.
     let scene = &p.scene;
     let sel = fr.agents.get(p.selected);
@@ -81,16 +82,15 @@ pub fn render(app: &App, f: &mut Frame, area: Rect) {
         ));
     }
     f.render_widget(
-        Paragraph::new(lines).block(
-            Block::default()
-                .borders(Borders::ALL)
-                .title(format!(" {} ", p.source)),
-        ),
+        Paragraph::new(lines).block(Block::default().borders(Borders::ALL).title(fit::text(
+            &format!(" {} ", p.source),
+            left.width.saturating_sub(2) as usize,
+        ))),
         left,
     );
     // Agent table.
     let names = &scene.action_names;
-    let header = Row::new(vec![
+    let header = [
         "#",
         "who",
         "pos",
@@ -99,23 +99,34 @@ pub fn render(app: &App, f: &mut Frame, area: Rect) {
         "b(s)",
         "|c|",
         "hears",
-    ])
-    .style(theme::TITLE);
+    ]
+    .map(Fit::from);
+    let widths = [
+        Constraint::Length(4),
+        Constraint::Length(10),
+        Constraint::Length(6),
+        Constraint::Length((5 * names.len() as u16).clamp(10, 40)),
+        Constraint::Length(6),
+        Constraint::Length(7),
+        Constraint::Length(6),
+        Constraint::Length(5),
+    ];
+    let [table_area, info] =
+        Layout::vertical([Constraint::Min(5), Constraint::Length(4)]).areas(right);
+    // A narrow table drops hears, |c|, who and pos (in that order), and fits its cells to the
+    // widths it gets (fewer decimals, then `…`), never cutting one silently.
+    let inner = table_area.width.saturating_sub(2);
+    let keep = fit::keep_columns(inner, &widths, &[7, 6, 1, 2]);
+    let widths = fit::pick(&widths, &keep);
+    let header = Row::new(fit::row(&fit::pick(&header, &keep), inner, &widths)).style(theme::TITLE);
     let rows: Vec<Row> = fr
         .agents
         .iter()
         .enumerate()
         .map(|(i, a)| {
-            let probs = a
-                .probs
-                .first()
-                .map(|p| {
-                    p.iter()
-                        .map(|x| format!("{x:.2}"))
-                        .collect::<Vec<_>>()
-                        .join(" ")
-                })
-                .unwrap_or_default();
+            let probs = a.probs.first().map_or(Fit::Text(String::new()), |p| {
+                Fit::Nums(p.iter().map(|&x| x as f64).collect(), 2)
+            });
             let act = a
                 .action
                 .first()
@@ -130,20 +141,25 @@ pub fn render(app: &App, f: &mut Frame, area: Rect) {
                 .pos
                 .map(|(y, x)| format!("{y},{x}"))
                 .unwrap_or_else(|| "-".into());
-            let row = Row::new(vec![
-                Cell::from(agent_number(a.slot).to_string()),
-                Cell::from(if a.alive {
+            let cells = [
+                Fit::Text(agent_number(a.slot).to_string()),
+                Fit::Text(if a.alive {
                     a.label.clone()
                 } else {
                     "(absent)".into()
                 }),
-                Cell::from(pos),
-                Cell::from(probs),
-                Cell::from(act),
-                Cell::from(format!("{:.3}", a.baseline)),
-                Cell::from(format!("{:.2}", a.comm_norm)),
-                Cell::from(a.hears.len().to_string()),
-            ]);
+                Fit::Text(pos),
+                probs,
+                Fit::Text(act),
+                Fit::Num(a.baseline as f64, 3),
+                Fit::Num(a.comm_norm as f64, 2),
+                Fit::Text(a.hears.len().to_string()),
+            ];
+            let row = Row::new(
+                fit::row(&fit::pick(&cells, &keep), inner, &widths)
+                    .into_iter()
+                    .map(Cell::from),
+            );
             if i == p.selected {
                 row.style(theme::SELECTED)
             } else if !a.alive {
@@ -153,18 +169,6 @@ pub fn render(app: &App, f: &mut Frame, area: Rect) {
             }
         })
         .collect();
-    let widths = [
-        Constraint::Length(4),
-        Constraint::Length(10),
-        Constraint::Length(6),
-        Constraint::Length((5 * names.len() as u16).clamp(10, 40)),
-        Constraint::Length(6),
-        Constraint::Length(7),
-        Constraint::Length(6),
-        Constraint::Length(5),
-    ];
-    let [table_area, info] =
-        Layout::vertical([Constraint::Min(5), Constraint::Length(4)]).areas(right);
     // The table scrolls to keep the selected agent on screen (hard traffic has 20).
     let mut state = TableState::default().with_selected(Some(p.selected));
     f.render_stateful_widget(
@@ -176,10 +180,11 @@ pub fn render(app: &App, f: &mut Frame, area: Rect) {
         table_area,
         &mut state,
     );
+    app.hits.borrow_mut().list = Some((super::table_rows(table_area), state.offset()));
     let reward: f32 = fr.rewards.iter().sum();
     let info_lines = vec![
         Line::raw(format!(
-            "step reward {reward:.3}   episode reward {:.3}",
+            "reward: step {reward:.3}  episode {:.3}",
             rec.total_reward
         )),
         Line::from(vec![
@@ -197,6 +202,8 @@ pub fn render(app: &App, f: &mut Frame, area: Rect) {
             ),
         ]),
     ];
+    let w = info.width.saturating_sub(2) as usize;
+    let info_lines: Vec<Line> = info_lines.into_iter().map(|l| fit::line(l, w)).collect();
     f.render_widget(
         Paragraph::new(info_lines).block(Block::default().borders(Borders::ALL)),
         info,

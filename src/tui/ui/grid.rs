@@ -3,7 +3,7 @@
 use crate::analysis::record::Frame as EpFrame;
 use crate::envs::render::{Scene, TextGrid};
 use crate::tui::theme;
-use ratatui::style::{Color, Style};
+use ratatui::style::Style;
 use ratatui::text::{Line, Span};
 
 /// A grid as styled lines. `flash` makes collisions blink; `outline` marks character cells
@@ -23,10 +23,10 @@ pub fn lines(
             let cell = g.cells[r * g.width + c];
             let mut st = theme::cell(cell.style, flash);
             if range.contains(&(r, c)) {
-                st = st.bg(Color::Rgb(30, 30, 70));
+                st = st.bg(theme::heard_bg());
             }
             if outline.contains(&(r, c)) {
-                st = st.bg(Color::Rgb(70, 60, 0));
+                st = st.bg(theme::outline_bg());
             }
             if st != cur_style && !cur.is_empty() {
                 spans.push(Span::styled(std::mem::take(&mut cur), cur_style));

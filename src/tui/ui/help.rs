@@ -41,11 +41,17 @@ pub fn max_scroll(height: u16) -> u16 {
 }
 
 fn lines() -> Vec<Line<'static>> {
-    vec![
+    let mut out = vec![
         Line::styled("CommNet Workbench: keys", theme::TITLE),
         Line::raw(""),
         Line::raw("  1 2 3 4 / Tab Train, Episode, Runs and Analysis views"),
         Line::raw("  j / k         the same as ↓ / ↑ in every list and in this help"),
+        Line::raw(
+            "  mouse         click a tab, a run or an agent; the wheel scrolls lists and this help",
+        ),
+        Line::raw(
+            "  T             colours for a dark / light terminal (colour-blind-safe in both)",
+        ),
         Line::raw(
             "  ?             this help (↑/↓ scroll, other keys close it)   q / Ctrl-C  quit (saves first)",
         ),
@@ -53,6 +59,10 @@ fn lines() -> Vec<Line<'static>> {
         Line::styled("  Train", theme::TAB_ACTIVE),
         Line::raw("  t / space     start, pause or resume training   s  save a checkpoint now"),
         Line::raw("  + / -         animation speed of the live episode"),
+        Line::raw(
+            "  e             smooth the charts (off, 0.6, 0.9, 0.99), raw points dimmed behind",
+        ),
+        Line::raw("  r             (READY) resume the unfinished run offered instead of a new one"),
         Line::raw(
             "  ↑ / ↓         select a car of the live episode: its vision window is outlined",
         ),
@@ -71,12 +81,29 @@ fn lines() -> Vec<Line<'static>> {
             "  x             clear forced actions              n / N  next / previous episode seed",
         ),
         Line::raw(""),
+    ];
+    for (task, name) in [
+        ("traffic", "Traffic grid"),
+        ("levers", "Levers grid"),
+        ("combat", "Combat map"),
+    ] {
+        out.push(Line::styled(format!("  {name}"), theme::TAB_ACTIVE));
+        out.extend(
+            super::legend::lines(task, task != "levers")
+                .into_iter()
+                .skip(1),
+        );
+    }
+    out.push(Line::raw(""));
+    out.extend(vec![
         Line::styled("  Runs", theme::TAB_ACTIVE),
         Line::raw("  ↑ / ↓, Enter  select, open in the Episode view   r  resume its training"),
         Line::raw(
             "  space, c      mark runs, compare their curves    d  delete (asks y/n)   R  refresh",
         ),
         Line::raw("  a             open the run's saved analysis (commnet analyze RUN makes one)"),
+        Line::raw("  /             filter by run, task or model (Enter keeps, Esc clears)"),
+        Line::raw("  o / O         sort by the next column / reverse the order (▲▼ in the header)"),
         Line::raw(""),
         Line::styled("  Analysis", theme::TAB_ACTIVE),
         Line::raw(
@@ -86,5 +113,6 @@ fn lines() -> Vec<Line<'static>> {
             "  m             map: emitting cells / mean |c~| per cell / braking rate per cell",
         ),
         Line::raw("  p             two-car probe (on the main axes)  z  vertical axis PC2 / PC3"),
-    ]
+    ]);
+    out
 }

@@ -2,8 +2,10 @@
 
 mod analysis;
 mod episode;
+pub mod fit;
 pub mod grid;
 mod help;
+mod legend;
 mod runs;
 mod train;
 
@@ -19,6 +21,8 @@ pub const MIN_WIDTH: u16 = 80;
 pub const MIN_HEIGHT: u16 = 24;
 
 pub fn render(app: &App, f: &mut Frame) {
+    theme::set(app.theme);
+    *app.hits.borrow_mut() = Default::default();
     let area = f.area();
     if area.width < MIN_WIDTH || area.height < MIN_HEIGHT {
         let msg = vec![
@@ -44,6 +48,16 @@ pub fn render(app: &App, f: &mut Frame) {
     let sel = Tab::ALL.iter().position(|&t| t == app.tab).unwrap_or(0);
     let [tabs_area, title_area] =
         Layout::horizontal([Constraint::Length(46), Constraint::Min(10)]).areas(top);
+    // Where each tab is drawn (" title " and a divider), for clicks.
+    let mut x = tabs_area.x;
+    for (t, l) in Tab::ALL.iter().zip(&titles) {
+        let w = l.width() as u16 + 2;
+        app.hits
+            .borrow_mut()
+            .tabs
+            .push((Rect::new(x, tabs_area.y, w, 1).intersection(tabs_area), *t));
+        x += w + 1;
+    }
     f.render_widget(
         Tabs::new(titles)
             .select(sel)
@@ -69,19 +83,20 @@ pub fn render(app: &App, f: &mut Frame) {
         ])),
         status,
     );
-    f.render_widget(key_bar(app), keys);
+    f.render_widget(key_bar(app, keys.width as usize), keys);
     if app.help {
         help::render(f, area, app.help_scroll);
     }
 }
 
-fn key_bar(app: &App) -> Paragraph<'static> {
+fn key_bar(app: &App, width: usize) -> Paragraph<'static> {
     let keys: &[(&str, &str)] = match app.tab {
         Tab::Train => &[
             ("t", "start/pause"),
             ("s", "save"),
-            ("↑/↓", "car"),
+            ("↑/↓", "agent"),
             ("+/-", "speed"),
+            ("e", "smooth"),
             ("Tab", "view"),
             ("?", "help"),
             ("q", "quit"),
@@ -99,6 +114,8 @@ fn key_bar(app: &App) -> Paragraph<'static> {
             ("↑/↓", "select"),
             ("Enter", "open"),
             ("r", "resume"),
+            ("/", "filter"),
+            ("o", "sort"),
             ("space", "mark"),
             ("c", "compare"),
             ("a", "analysis"),
@@ -120,12 +137,22 @@ fn key_bar(app: &App) -> Paragraph<'static> {
         spans.push(Span::styled(format!(" {k} "), theme::KEY));
         spans.push(Span::styled(format!(" {l}  "), theme::KEY_LABEL));
     }
-    Paragraph::new(Line::from(spans))
+    Paragraph::new(fit::line(Line::from(spans), width))
 }
 
 /// How far the help overlay scrolls in a terminal `height` rows high.
 pub fn help_max_scroll(height: u16) -> u16 {
     help::max_scroll(height)
+}
+
+/// The data rows of a bordered table with a one-line header drawn in `area`.
+pub fn table_rows(area: Rect) -> Rect {
+    Rect {
+        x: area.x + 1,
+        y: area.y + 2,
+        width: area.width.saturating_sub(2),
+        height: area.height.saturating_sub(3),
+    }
 }
 
 /// A centred rectangle of at most `w x h` inside `r`.

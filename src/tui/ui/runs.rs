@@ -1,5 +1,6 @@
 //! The runs view: every saved run, broken ones included, and an overlay of marked runs' curves.
 
+use super::fit::{self, Fit};
 use crate::tui::app::App;
 use crate::tui::theme;
 use ratatui::Frame;
@@ -17,14 +18,39 @@ pub fn render(app: &App, f: &mut Frame, area: Rect) {
     } else {
         [area, Rect::default()]
     };
-    let header = Row::new(vec![
-        "", "run", "task", "model", "module", "status", "epochs", "best", "an.", "date",
-    ])
+    // The sort column is marked with its direction.
+    let header = Row::new(
+        [
+            "", "run", "task", "model", "module", "status", "epochs", "best", "an.", "date",
+        ]
+        .map(|h| {
+            if h == app.run_sort.header() {
+                format!("{h}{}", if app.sort_desc { "▼" } else { "▲" })
+            } else {
+                h.to_string()
+            }
+        }),
+    )
     .style(theme::TITLE);
-    let rows: Vec<Row> = app
-        .runs
+    let shown = app.visible_runs();
+    let widths = [
+        Constraint::Length(1),
+        Constraint::Length(34),
+        Constraint::Length(8),
+        Constraint::Length(15),
+        Constraint::Length(6),
+        Constraint::Length(9),
+        Constraint::Length(6),
+        Constraint::Length(6),
+        Constraint::Length(3),
+        Constraint::Min(16),
+    ];
+    // Cells fitted to their columns (`…` where an id is cut, fewer decimals for a score).
+    let inner = list.width.saturating_sub(2);
+    let fitted = |cells: Vec<Fit>| Row::new(fit::row(&cells, inner, &widths));
+    let rows: Vec<Row> = shown
         .iter()
-        .enumerate()
+        .map(|&i| (i, &app.runs[i]))
         .map(|(i, r)| {
             let mark = if app.marked.contains(&r.listing.id) {
                 "*"
@@ -49,29 +75,23 @@ pub fn render(app: &App, f: &mut Frame, area: Rect) {
                         .status
                         .as_ref()
                         .map_or(s.modified_unix, |x| x.updated_unix);
-                    Row::new(vec![
-                        mark.to_string(),
-                        r.listing.id.clone(),
-                        g("/task/name"),
-                        g("/model/kind"),
-                        g("/model/module"),
-                        status,
-                        s.epochs.to_string(),
-                        r.best
-                            .map(|b| format!("{b:.3}"))
-                            .unwrap_or_else(|| "-".into()),
-                        if r.has_analysis {
-                            "yes".into()
-                        } else {
-                            String::new()
-                        },
-                        date_string(date),
+                    fitted(vec![
+                        mark.into(),
+                        r.listing.id.clone().into(),
+                        g("/task/name").into(),
+                        g("/model/kind").into(),
+                        g("/model/module").into(),
+                        status.into(),
+                        s.epochs.to_string().into(),
+                        r.best.map_or(Fit::from("-"), |b| Fit::Num(b, 3)),
+                        if r.has_analysis { "yes" } else { "" }.into(),
+                        date_string(date).into(),
                     ])
                 }
-                Err(_) => Row::new(vec![
-                    mark.to_string(),
-                    r.listing.id.clone(),
-                    "BROKEN".to_string(),
+                Err(_) => fitted(vec![
+                    mark.into(),
+                    r.listing.id.clone().into(),
+                    "BROKEN".into(),
                 ])
                 .style(theme::BAD),
             };
@@ -82,18 +102,6 @@ pub fn render(app: &App, f: &mut Frame, area: Rect) {
             }
         })
         .collect();
-    let widths = [
-        Constraint::Length(1),
-        Constraint::Length(34),
-        Constraint::Length(8),
-        Constraint::Length(15),
-        Constraint::Length(6),
-        Constraint::Length(9),
-        Constraint::Length(6),
-        Constraint::Length(6),
-        Constraint::Length(3),
-        Constraint::Min(16),
-    ];
     let title = if app.confirm_delete {
         format!(
             " delete {}? y / n ",
@@ -102,7 +110,21 @@ pub fn render(app: &App, f: &mut Frame, area: Rect) {
                 .map_or("", |r| r.listing.id.as_str())
         )
     } else {
-        format!(" saved runs in {} ({}) ", app.dir.display(), app.runs.len())
+        let filter = if app.run_filter.is_empty() && !app.filter_edit {
+            String::new()
+        } else {
+            format!(
+                " filter /{}{} ({} shown)",
+                app.run_filter,
+                if app.filter_edit { "_" } else { "" },
+                shown.len()
+            )
+        };
+        format!(
+            " saved runs in {} ({}){filter} ",
+            app.dir.display(),
+            app.runs.len()
+        )
     };
     if app.runs.is_empty() {
         f.render_widget(
@@ -121,13 +143,17 @@ pub fn render(app: &App, f: &mut Frame, area: Rect) {
                 Ok(s) => s.damage.as_ref().map(|d| format!(" damaged: {d} ")),
             });
         // The table scrolls to keep the selected run on screen.
-        let mut state = TableState::default().with_selected(Some(app.run_sel));
+        let mut state =
+            TableState::default().with_selected(shown.iter().position(|&i| i == app.run_sel));
         f.render_stateful_widget(
             Table::new(rows, widths).header(header).block(
                 Block::default()
                     .borders(Borders::ALL)
                     .title(title)
-                    .title_bottom(Line::styled(problem.unwrap_or_default(), theme::BAD))
+                    .title_bottom(Line::styled(
+                        fit::text(&problem.unwrap_or_default(), inner as usize),
+                        theme::BAD,
+                    ))
                     .border_style(if app.confirm_delete {
                         theme::BAD
                     } else {
@@ -137,6 +163,7 @@ pub fn render(app: &App, f: &mut Frame, area: Rect) {
             list,
             &mut state,
         );
+        app.hits.borrow_mut().list = Some((super::table_rows(list), state.offset()));
     }
     if app.compare {
         let series: Vec<(String, Vec<(f64, f64)>)> = app
@@ -172,7 +199,7 @@ pub fn render(app: &App, f: &mut Frame, area: Rect) {
                     .name(name.clone())
                     .marker(Marker::Braille)
                     .graph_type(GraphType::Line)
-                    .style(Style::new().fg(theme::PALETTE[i % theme::PALETTE.len()]))
+                    .style(Style::new().fg(theme::series(i)))
                     .data(d)
             })
             .collect();

@@ -1,6 +1,6 @@
 //! The train view: the live episode, the training curves, the status line and progress gauge.
 
-use super::grid;
+use super::{fit, grid, legend};
 use crate::tui::app::App;
 use crate::tui::player::agent_number;
 use crate::tui::theme;
@@ -33,8 +33,12 @@ pub fn render(app: &App, f: &mut Frame, area: Rect) {
         );
         return;
     }
+    let offer = app
+        .resume_offer
+        .as_deref()
+        .filter(|_| s.state == WorkerState::Ready);
     let [head, main, gauge] = Layout::vertical([
-        Constraint::Length(2),
+        Constraint::Length(2 + offer.is_some() as u16),
         Constraint::Min(8),
         Constraint::Length(1),
     ])
@@ -71,7 +75,7 @@ pub fn render(app: &App, f: &mut Frame, area: Rect) {
         )),
     ]);
     // Most wanted first, so an 80-column terminal still shows the clock and the ETA.
-    let line2 = Line::raw(format!(
+    let line2 = format!(
         " epoch {}/{}  update {}/{}  elapsed {}  remaining {}  {:.0} episodes/s  {:.0} agent-steps/s  {} updates in all",
         (s.epoch + 1).min(s.epochs.max(1)),
         s.epochs,
@@ -82,8 +86,20 @@ pub fn render(app: &App, f: &mut Frame, area: Rect) {
         s.episodes_per_s,
         s.agent_steps_per_s,
         s.updates,
-    ));
-    f.render_widget(Paragraph::new(vec![line1, line2]), head);
+    );
+    let w = head.width as usize;
+    let mut head_lines = vec![fit::line(line1, w), Line::raw(fit::text(&line2, w))];
+    if let Some(id) = offer {
+        head_lines.push(fit::line(
+            Line::from(vec![
+                Span::styled(" r ", theme::KEY),
+                Span::styled(format!(" resumes the unfinished run {id}"), theme::WARN),
+                Span::styled(" (t starts a new one)", theme::DIM),
+            ]),
+            w,
+        ));
+    }
+    f.render_widget(Paragraph::new(head_lines), head);
     f.render_widget(
         Gauge::default()
             .gauge_style(Style::new().fg(Color::Cyan))
@@ -103,7 +119,8 @@ pub fn render(app: &App, f: &mut Frame, area: Rect) {
     // least 30 where the terminal is wide enough.
     let widest = main.width.saturating_sub(30).max(60);
     let [left, right] = Layout::horizontal([
-        Constraint::Length(gw.clamp(30, widest)),
+        // Wide enough for the legend and the metrics' explanation where there is room.
+        Constraint::Length(gw.clamp(if main.width >= 110 { 44 } else { 30 }, widest)),
         Constraint::Min(30),
     ])
     .areas(main);
@@ -125,12 +142,22 @@ pub fn render(app: &App, f: &mut Frame, area: Rect) {
             }
             let mut lines = grid::lines(&fr.text_grid(), flash, &outline, &[]);
             lines.push(Line::raw(""));
+            // The last frame shows the outcome and has no agents of its own: count the ones
+            // that played.
+            let players = if fr.agents.is_empty() {
+                ep.frames[..k]
+                    .iter()
+                    .rev()
+                    .find(|f| !f.agents.is_empty())
+                    .map_or(0, |f| f.agents.iter().filter(|a| a.alive).count())
+            } else {
+                alive.len()
+            };
             lines.push(Line::styled(
                 format!(
-                    "step {}/{}  agents {}  speed x{}",
+                    "step {}/{}  agents {players}  speed x{}",
                     fr.t,
                     ep.frames.len() - 1,
-                    alive.len(),
                     app.anim_speed
                 ),
                 theme::DIM,
@@ -146,6 +173,20 @@ pub fn render(app: &App, f: &mut Frame, area: Rect) {
                 },
                 if ep.success { theme::OK } else { theme::BAD },
             ));
+            // The room under the grid: what the numbers mean, then what the glyphs mean.
+            let room = left.height.saturating_sub(2) as usize;
+            let explain = metrics_explained(s.task);
+            if lines.len() + 1 + explain.len() <= room {
+                lines.push(Line::raw(""));
+                lines.extend(explain);
+            }
+            let legend = legend::lines(s.task, scene.map.is_some());
+            if lines.len() + 1 + legend.len() <= room {
+                lines.push(Line::raw(""));
+                lines.extend(legend);
+            }
+            let inner = left.width.saturating_sub(2) as usize;
+            let lines: Vec<Line> = lines.into_iter().map(|l| fit::line(l, inner)).collect();
             f.render_widget(
                 Paragraph::new(lines).block(
                     Block::default()
@@ -160,7 +201,40 @@ pub fn render(app: &App, f: &mut Frame, area: Rect) {
             left,
         ),
     }
-    render_curves(f, right, &s.metrics);
+    render_curves(f, right, &s.metrics, app.smoothing, s.supervised);
+}
+
+/// What the score and failure curves measure, per task.
+fn metrics_explained(task: &str) -> Vec<Line<'static>> {
+    let lines: &[&str] = match task {
+        "levers" => &[
+            "score: (distinct levers - 1) / (m - 1),",
+            "  the code's formula, 1 when all differ",
+            "failure: share of games where two",
+            "  agents pulled the same lever",
+        ],
+        "traffic" => &[
+            "score = 1 - failure: share of episodes",
+            "  without a collision",
+        ],
+        "combat" => &["score: share of games won", "failure: games lost or drawn"],
+        _ => &[],
+    };
+    lines.iter().map(|l| Line::styled(*l, theme::DIM)).collect()
+}
+
+/// TensorBoard's smoothing: an exponential moving average with weight `w` on the past,
+/// debiased so the first points are not pulled towards zero. `w = 0` returns the points.
+pub fn ema(points: &[(f64, f64)], w: f64) -> Vec<(f64, f64)> {
+    let mut last = 0.0;
+    points
+        .iter()
+        .enumerate()
+        .map(|(i, &(x, y))| {
+            last = last * w + (1.0 - w) * y;
+            (x, last / (1.0 - w.powi(i as i32 + 1)))
+        })
+        .collect()
 }
 
 fn hms(s: f64) -> String {
@@ -181,13 +255,34 @@ fn bounds(v: &[(f64, f64)]) -> [f64; 2] {
     [(lo - pad).max(floor), hi + pad]
 }
 
-pub fn render_curves(f: &mut Frame, area: Rect, metrics: &[crate::train::EpochMetrics]) {
-    let [a, b, c] = Layout::vertical([
-        Constraint::Percentage(45),
-        Constraint::Percentage(30),
-        Constraint::Percentage(25),
-    ])
-    .areas(area);
+/// The curves: score, failure and curriculum; reward and baseline loss (REINFORCE) or
+/// cross-entropy (supervised). With `smoothing > 0` each series is drawn smoothed ([`ema`]),
+/// its raw points dimmed behind it.
+pub fn render_curves(
+    f: &mut Frame,
+    area: Rect,
+    metrics: &[crate::train::EpochMetrics],
+    smoothing: f64,
+    supervised: bool,
+) {
+    let [a, b, c] = if supervised {
+        let [a, b] =
+            Layout::vertical([Constraint::Percentage(60), Constraint::Percentage(40)]).areas(area);
+        [a, b, Rect::default()]
+    } else {
+        Layout::vertical([
+            Constraint::Percentage(45),
+            Constraint::Percentage(30),
+            Constraint::Percentage(25),
+        ])
+        .areas(area)
+    };
+    let sm = |v: &[(f64, f64)]| ema(v, smoothing);
+    let smoothed = if smoothing > 0.0 {
+        format!("  smoothed {smoothing:.2} (e)")
+    } else {
+        String::new()
+    };
     let n = metrics.len().max(2) as f64;
     let score: Vec<(f64, f64)> = metrics.iter().map(|m| (m.epoch as f64, m.score)).collect();
     let fail: Vec<(f64, f64)> = metrics
@@ -204,33 +299,34 @@ pub fn render_curves(f: &mut Frame, area: Rect, metrics: &[crate::train::EpochMe
         .map(|m| (m.epoch as f64, m.baseline_loss))
         .collect();
     let last = metrics.last();
-    let mut ds = vec![
+    let (score_s, fail_s, cur_s) = (sm(&score), sm(&fail), sm(&cur));
+    fn line<'a>(name: &'static str, data: &'a [(f64, f64)], color: Color) -> Dataset<'a> {
         Dataset::default()
-            .name("score")
+            .name(name)
             .marker(Marker::Braille)
             .graph_type(GraphType::Line)
-            .style(Style::new().fg(Color::Green))
-            .data(&score),
+            .style(Style::new().fg(color))
+            .data(data)
+    }
+    fn raw(data: &[(f64, f64)]) -> Dataset<'_> {
         Dataset::default()
-            .name("failure")
             .marker(Marker::Braille)
             .graph_type(GraphType::Line)
-            .style(Style::new().fg(Color::Red))
-            .data(&fail),
-    ];
+            .style(theme::DIM)
+            .data(data)
+    }
+    let mut ds = Vec::new();
+    if smoothing > 0.0 {
+        ds.extend([raw(&score), raw(&fail), raw(&cur)]);
+    }
+    ds.push(line("score", &score_s, theme::series(1)));
+    ds.push(line("failure", &fail_s, theme::series(0)));
     if !cur.is_empty() {
-        ds.push(
-            Dataset::default()
-                .name("curriculum")
-                .marker(Marker::Braille)
-                .graph_type(GraphType::Line)
-                .style(Style::new().fg(Color::Yellow))
-                .data(&cur),
-        );
+        ds.push(line("curriculum", &cur_s, theme::series(3)));
     }
     let title = match last {
         Some(m) => format!(
-            " score {:.3}  failure {:.3}{} ",
+            " score {:.3}  failure {:.3}{}{smoothed} ",
             m.score,
             m.failure,
             m.curriculum_value
@@ -268,36 +364,85 @@ pub fn render_curves(f: &mut Frame, area: Rect, metrics: &[crate::train::EpochMe
             ),
         a,
     );
-    let reward_title = format!(
-        " reward per episode {} ",
-        last.map(|m| format!("{:.3}", m.reward)).unwrap_or_default()
-    );
-    single_series(f, b, reward_title, &reward, Color::Cyan, 2, n);
-    let bl_title = format!(
-        " baseline loss {} ",
-        last.map(|m| format!("{:.4}", m.baseline_loss))
-            .unwrap_or_default()
-    );
-    single_series(f, c, bl_title, &bl, Color::Magenta, 3, n);
+    let series = |f: &mut Frame,
+                  area: Rect,
+                  name: &str,
+                  v: Option<f64>,
+                  data: &[(f64, f64)],
+                  i: usize,
+                  d: usize| {
+        let title = format!(
+            " {name} {}{smoothed} ",
+            v.map(|v| format!("{v:.*}", d + 1)).unwrap_or_default()
+        );
+        single_series(f, area, title, data, &sm(data), theme::series(i), d, n);
+    };
+    if supervised {
+        let xent: Vec<(f64, f64)> = metrics.iter().map(|m| (m.epoch as f64, m.xent)).collect();
+        series(
+            f,
+            b,
+            "cross-entropy per agent",
+            last.map(|m| m.xent),
+            &xent,
+            2,
+            3,
+        );
+    } else {
+        series(
+            f,
+            b,
+            "reward per episode",
+            last.map(|m| m.reward),
+            &reward,
+            2,
+            2,
+        );
+        series(
+            f,
+            c,
+            "baseline loss",
+            last.map(|m| m.baseline_loss),
+            &bl,
+            4,
+            3,
+        );
+    }
 }
 
 /// One series over epochs 1..n, with its own y range and `digits` decimals on the y labels.
+/// `shown` is the line drawn in `color` (the smoothed data, or the data itself); raw points
+/// that differ from it are dimmed behind.
+#[allow(clippy::too_many_arguments)]
 fn single_series(
     f: &mut Frame,
     area: Rect,
     title: String,
     data: &[(f64, f64)],
+    shown: &[(f64, f64)],
     color: Color,
     digits: usize,
     n: f64,
 ) {
     let yb = bounds(data);
-    let ds = Dataset::default()
-        .marker(Marker::Braille)
-        .graph_type(GraphType::Line)
-        .style(Style::new().fg(color))
-        .data(data);
-    let chart = Chart::new(vec![ds])
+    let mut ds = Vec::new();
+    if shown != data {
+        ds.push(
+            Dataset::default()
+                .marker(Marker::Braille)
+                .graph_type(GraphType::Line)
+                .style(theme::DIM)
+                .data(data),
+        );
+    }
+    ds.push(
+        Dataset::default()
+            .marker(Marker::Braille)
+            .graph_type(GraphType::Line)
+            .style(Style::new().fg(color))
+            .data(shown),
+    );
+    let chart = Chart::new(ds)
         .block(Block::default().borders(Borders::ALL).title(title))
         .x_axis(
             Axis::default()
@@ -315,4 +460,20 @@ fn single_series(
                 .style(theme::DIM),
         );
     f.render_widget(chart, area);
+}
+
+#[cfg(test)]
+mod tests {
+    use super::ema;
+
+    #[test]
+    fn smoothing_is_tensorboards_debiased_ema() {
+        let p = [(1.0, 1.0), (2.0, 0.0), (3.0, 0.0)];
+        assert_eq!(ema(&p, 0.0), p.to_vec());
+        let s = ema(&p, 0.5);
+        // 0.5 / 0.5 = 1; (0.25) / 0.75 = 1/3; 0.125 / 0.875 = 1/7.
+        assert!((s[0].1 - 1.0).abs() < 1e-12);
+        assert!((s[1].1 - 1.0 / 3.0).abs() < 1e-12);
+        assert!((s[2].1 - 1.0 / 7.0).abs() < 1e-12);
+    }
 }
