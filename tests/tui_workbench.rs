@@ -262,7 +262,7 @@ fn the_train_view_explains_its_glyphs_and_smooths_its_charts() {
     for glyph in ["car 3 braking", "collision", "entry; the arrow", "vision"] {
         assert!(sc.contains(glyph), "legend entry {glyph}: {sc}");
     }
-    assert!(sc.contains("score = 1 - failure"), "{sc}");
+    assert!(sc.contains("failure: share of episodes"), "{sc}");
     assert!(!sc.contains("smoothed"));
     key(&mut app, KeyCode::Char('e'));
     assert_eq!(app.smoothing, 0.6);
@@ -363,10 +363,7 @@ fn levers_views_number_agents_from_one_and_explain_their_metrics() {
     assert!(sc.contains("agents 5"), "{sc}");
     assert!(sc.contains("agent 1 id"), "{sc}");
     assert!(!sc.contains("agent 0 "), "{sc}");
-    assert!(
-        sc.contains("score: (distinct levers - 1) / (m - 1)"),
-        "{sc}"
-    );
+    assert!(sc.contains("score = (distinct-1)/(m-1)"), "{sc}");
     assert!(sc.contains("cross-entropy"), "{sc}");
     assert!(
         !sc.contains("reward per episode") && !sc.contains("baseline loss"),

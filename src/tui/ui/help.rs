@@ -25,6 +25,9 @@ pub fn render(f: &mut Frame, area: Rect, scroll: u16) {
     } else {
         " help ".to_string()
     };
+    // Lines wider than the box end in `…` (an 80-column terminal).
+    let w = r.width.saturating_sub(2) as usize;
+    let lines: Vec<Line> = lines.into_iter().map(|l| super::fit::line(l, w)).collect();
     f.render_widget(Clear, r);
     f.render_widget(
         Paragraph::new(lines)

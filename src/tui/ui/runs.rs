@@ -19,19 +19,16 @@ pub fn render(app: &App, f: &mut Frame, area: Rect) {
         [area, Rect::default()]
     };
     // The sort column is marked with its direction.
-    let header = Row::new(
-        [
-            "", "run", "task", "model", "module", "status", "epochs", "best", "an.", "date",
-        ]
-        .map(|h| {
-            if h == app.run_sort.header() {
-                format!("{h}{}", if app.sort_desc { "▼" } else { "▲" })
-            } else {
-                h.to_string()
-            }
-        }),
-    )
-    .style(theme::TITLE);
+    let header = [
+        "", "run", "task", "model", "module", "status", "epochs", "best", "an.", "date",
+    ]
+    .map(|h| {
+        Fit::Text(if h == app.run_sort.header() {
+            format!("{h}{}", if app.sort_desc { "▼" } else { "▲" })
+        } else {
+            h.to_string()
+        })
+    });
     let shown = app.visible_runs();
     let widths = [
         Constraint::Length(1),
@@ -45,9 +42,14 @@ pub fn render(app: &App, f: &mut Frame, area: Rect) {
         Constraint::Length(3),
         Constraint::Min(16),
     ];
-    // Cells fitted to their columns (`…` where an id is cut, fewer decimals for a score).
+    // A narrow list drops the analysis mark, the module, the date and the model (in that
+    // order) before it cuts a run's name; cells are fitted to their columns (`…` where text
+    // is cut, fewer decimals for a score).
     let inner = list.width.saturating_sub(2);
-    let fitted = |cells: Vec<Fit>| Row::new(fit::row(&cells, inner, &widths));
+    let keep = fit::keep_columns(inner, &widths, &[8, 4, 9, 3]);
+    let widths = fit::pick(&widths, &keep);
+    let fitted = |cells: Vec<Fit>| Row::new(fit::row(&fit::pick(&cells, &keep), inner, &widths));
+    let header = fitted(header.to_vec()).style(theme::TITLE);
     let rows: Vec<Row> = shown
         .iter()
         .map(|&i| (i, &app.runs[i]))

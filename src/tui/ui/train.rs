@@ -208,14 +208,15 @@ pub fn render(app: &App, f: &mut Frame, area: Rect) {
 fn metrics_explained(task: &str) -> Vec<Line<'static>> {
     let lines: &[&str] = match task {
         "levers" => &[
-            "score: (distinct levers - 1) / (m - 1),",
-            "  the code's formula, 1 when all differ",
-            "failure: share of games where two",
-            "  agents pulled the same lever",
+            "score = (distinct-1)/(m-1),",
+            "  the code's; 1: all differ",
+            "failure: share of games",
+            "  where a lever is shared",
         ],
         "traffic" => &[
-            "score = 1 - failure: share of episodes",
-            "  without a collision",
+            "score = 1 - failure",
+            "failure: share of episodes",
+            "  with a collision",
         ],
         "combat" => &["score: share of games won", "failure: games lost or drawn"],
         _ => &[],
