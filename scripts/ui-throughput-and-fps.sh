@@ -1,12 +1,13 @@
 #!/usr/bin/env bash
 # Throughput with and without the UI on identical work (same preset, seed, epochs), and the UI's
-# frame rate while training.
+# frame rate while training. Usage: scripts/ui-throughput-and-fps.sh [path/to/commnet]
 set -u
-B=/work/main/target/release/commnet
+ROOT=$(cd "$(dirname "$0")/.." && pwd)
+B=${1:-$ROOT/target/release/commnet}
 rm -rf /tmp/uiperf && mkdir -p /tmp/uiperf/headless /tmp/uiperf/tui
 SET="--set train.epochs=8"
 $B --dir /tmp/uiperf/headless train --preset traffic-medium-commnet-mlp --threads 2 --quiet $SET > /tmp/uiperf/headless.log 2>&1
-tmux kill-server 2>/dev/null
+tmux kill-session -t p 2>/dev/null
 tmux new-session -d -s p -x 120 -y 36 "$B --dir /tmp/uiperf/tui tui --threads 2 $SET; sleep 600"
 sleep 3; tmux send-keys -t p t
 : > /tmp/uiperf/fps.txt
@@ -15,7 +16,7 @@ for i in $(seq 1 200); do
   tmux capture-pane -t p -p | grep -oE '^ +[0-9]+ fps' >> /tmp/uiperf/fps.txt
   if tmux capture-pane -t p -p | grep -q FINISHED; then break; fi
 done
-tmux send-keys -t p q; sleep 2; tmux kill-server 2>/dev/null
+tmux send-keys -t p q; sleep 2; tmux kill-session -t p 2>/dev/null
 python3 - <<'PY'
 import json,glob
 def eps(d):
