@@ -136,3 +136,32 @@ fn missing_and_corrupt_runs_give_errors_naming_the_file() {
     let (ok, out) = commnet(d.path(), &["tui"]);
     assert!(!ok && out.contains("interactive terminal"), "{out}");
 }
+
+#[test]
+fn headless_training_piped_writes_no_status_line() {
+    let d = tempfile::tempdir().unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_commnet"))
+        .arg("--dir")
+        .arg(d.path())
+        .args([
+            "train",
+            "--preset",
+            "levers-commnet-supervised",
+            "--threads",
+            "1",
+            "--set",
+            "train.epochs=2",
+            "--set",
+            "train.updates_per_epoch=60",
+        ])
+        .output()
+        .expect("run the binary");
+    assert!(out.status.success());
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(stdout.contains("epoch    2/2"), "{stdout}");
+    assert!(
+        !stderr.contains('\r') && !stderr.contains("update"),
+        "a pipe gets no progress line: {stderr:?}"
+    );
+}
