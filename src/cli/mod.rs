@@ -11,6 +11,7 @@ pub mod commands;
 pub mod compare;
 pub mod export;
 pub mod reproduce;
+pub mod status;
 
 use clap::{Parser, Subcommand};
 use std::path::PathBuf;
