@@ -7,6 +7,7 @@
 //!    Xeon; decisions §7.1).
 //! 2. The plain product rate of the same shapes, ours against matrixmultiply's.
 //! 3. End-to-end training throughput (environment, forward, backward, update) per preset.
+//! 4. bAbI training questions per second, and the 20-task table's cost (`bench_babi.rs`).
 
 use super::BenchArgs;
 use super::bench_reference::Reference;
@@ -256,6 +257,10 @@ fn run_only(a: &BenchArgs) -> Result<bool> {
         report_only("reference-only", n, t.elapsed(), cpu0, &r.g);
         return Ok(true);
     }
+    if let Some(n) = a.babi_only {
+        super::bench_babi::only(a.babi_dir.as_deref(), a.babi_task, a.threads, n)?;
+        return Ok(true);
+    }
     if let Some(n) = a.train_only {
         let cfg = load_preset(&a.preset, a.full_bptt)?.with_overrides(&a.sets)?;
         let mut tr = Trainer::new(cfg, a.threads)?;
@@ -279,7 +284,7 @@ fn run_only(a: &BenchArgs) -> Result<bool> {
 
 /// CPU seconds used by this process so far (user + system, from /proc/self/stat, Linux only;
 /// 10 ms resolution). Unlike wall-clock time it hardly depends on other processes' load.
-fn cpu_seconds() -> Option<f64> {
+pub(super) fn cpu_seconds() -> Option<f64> {
     let s = std::fs::read_to_string("/proc/self/stat").ok()?;
     let rest = &s[s.rfind(')')? + 2..];
     let f: Vec<&str> = rest.split_whitespace().collect();
@@ -589,7 +594,7 @@ pub fn run(a: &BenchArgs) -> Result<()> {
             );
         }
     }
-    Ok(())
+    super::bench_babi::rows(a.babi_dir.as_deref(), a.quick)
 }
 
 /// A preset, with full BPTT (the paper's text) in place of its truncation if asked.

@@ -5,6 +5,7 @@ mod babi;
 #[macro_use]
 pub mod out;
 pub mod bench;
+mod bench_babi;
 mod bench_reference;
 pub mod commands;
 
@@ -180,6 +181,15 @@ pub struct BenchArgs {
     /// Run only N training updates of `--preset` at curriculum `--hardness` (for perf).
     #[arg(long, hide = true, value_name = "N")]
     pub train_only: Option<usize>,
+    /// bAbI: the data folder of the bAbI rows (else `COMMNET_BABI_DIR`; without either they
+    /// are skipped).
+    #[arg(long, value_name = "DIR")]
+    pub babi_dir: Option<PathBuf>,
+    /// Run only N bAbI training minibatches of task `--babi-task` (for perf and callgrind).
+    #[arg(long, hide = true, value_name = "N")]
+    pub babi_only: Option<usize>,
+    #[arg(long, hide = true, default_value_t = 1)]
+    pub babi_task: usize,
     #[arg(long, hide = true, default_value = "traffic-medium-commnet-mlp")]
     pub preset: String,
     #[arg(long, hide = true, default_value_t = 1.0)]

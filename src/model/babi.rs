@@ -240,7 +240,9 @@ impl BabiModel {
             let pre = match hop.c {
                 Some((cw, cb)) if self.cfg.comm => {
                     let (cw, cb) = (p(g, cw), p(g, cb));
-                    g.hear_linear(h, hw, cw, None, Some(cb), base, &scratch.graph)
+                    let heard = g.comm(h, &scratch.graph);
+                    let pre = g.linear_acc_into(h, hw, None, base);
+                    g.linear_acc_into(heard, cw, Some(cb), pre)
                 }
                 _ => g.linear_acc_into(h, hw, None, base),
             };

@@ -30,6 +30,28 @@ pub fn reshape(m: &mut Mat, rows: usize, cols: usize, zero: bool) {
     *m = Mat::from_vec(rows, cols, v);
 }
 
+/// `dst = src^T` (reshaped to fit), in 8 x 8 blocks over contiguous slices: the tape's per-pass
+/// transposes of the weights (`W^T` for `gemm_tn`, a class's `(W - w C)^T`) read a 100 x 100
+/// matrix once instead of element by element through checked indexing.
+pub fn transpose_into(dst: &mut Mat, src: &Mat) {
+    let (r, q) = src.shape();
+    reshape(dst, q, r, false);
+    let (s, d) = (src.as_slice(), dst.as_mut_slice());
+    const B: usize = 8;
+    for j0 in (0..q).step_by(B) {
+        let j1 = (j0 + B).min(q);
+        for i0 in (0..r).step_by(B) {
+            let i1 = (i0 + B).min(r);
+            for j in j0..j1 {
+                let col = &s[j * r + i0..j * r + i1];
+                for (i, &v) in (i0..i1).zip(col) {
+                    d[i * q + j] = v;
+                }
+            }
+        }
+    }
+}
+
 /// `c = alpha * op(a) * op(b) + beta * c`, where `op(x)` is `x` or its transpose.
 ///
 /// Calls `matrixmultiply::sgemm` directly with strides (`kernel::sgemm`, its bounds-checked

@@ -11,6 +11,7 @@ use super::config::ExperimentConfig;
 use super::seeds;
 use crate::babi::{BabiData, BabiDataConfig, BabiError, Batch, EncodedQuestion};
 use crate::model::babi::{BabiModel, BabiModelConfig, BabiScratch, argmax_cols};
+use crate::nn::kernel::wide_fn;
 use crate::nn::{Mat, Params, Tape};
 use rand::rngs::SmallRng;
 use rand::{RngExt, SeedableRng};
@@ -350,6 +351,17 @@ impl BabiTrainer {
         Ok(tally)
     }
 
+    /// The epoch's next minibatch: drawn, stepped, and counted into the epoch's tally. Past the
+    /// epoch's last minibatch it keeps drawing from the same epoch's stream (for `commnet bench`,
+    /// which times steps and not epochs).
+    pub fn train_batch(&mut self) -> Result<Tally, BabiTrainError> {
+        let idx = self.draw(self.state.epoch + 1, self.state.batch);
+        let t = self.step(&idx)?;
+        self.state.partial.add(&t);
+        self.state.batch += 1;
+        Ok(t)
+    }
+
     /// Loss and errors of `params` on questions (forward only, in fixed chunks).
     pub fn evaluate(&mut self, which: Split, best: bool) -> Tally {
         let (data, workers) = (&self.data, &mut self.workers);
@@ -400,10 +412,7 @@ impl BabiTrainer {
                 self.state.wall_s += elapsed;
                 return Ok(None);
             }
-            let idx = self.draw(epoch, self.state.batch);
-            let t = self.step(&idx)?;
-            self.state.partial.add(&t);
-            self.state.batch += 1;
+            self.train_batch()?;
         }
         let train_s = base_s + start.elapsed().as_secs_f64();
         let valid = self.evaluate(Split::Valid, false);
@@ -539,25 +548,84 @@ fn adam(t: &BabiTrainConfig, step: u64, p: &mut Mat, g: &Mat, m: &mut Mat, v: &m
     let c1 = 1.0 - b1.powi(step as i32);
     let c2 = 1.0 - b2.powi(step as i32);
     let rate = t.lr * c2.sqrt() / c1;
-    let it = p
-        .as_mut_slice()
-        .iter_mut()
-        .zip(g.as_slice())
-        .zip(m.as_mut_slice())
-        .zip(v.as_mut_slice());
-    for (((p, &g), m), v) in it {
-        *m = b1 * *m + (1.0 - b1) * g;
-        *v = b2 * *v + (1.0 - b2) * g * g;
-        *p -= rate * *m / (v.sqrt() + t.eps);
+    let s = [b1, b2, rate, t.eps];
+    adam_loop(
+        p.as_mut_slice(),
+        g.as_slice(),
+        m.as_mut_slice(),
+        v.as_mut_slice(),
+        s,
+    );
+}
+
+wide_fn! {
+    /// [`adam`]'s elementwise loop, 8 lanes wide on AVX2 (the same operations in the same
+    /// order: the same bits). `s` is (beta1, beta2, rate, eps).
+    fn adam_loop(p: &mut [f32], g: &[f32], m: &mut [f32], v: &mut [f32], s: [f32; 4]) {
+        let [b1, b2, rate, eps] = s;
+        let it = p.iter_mut().zip(g).zip(m.iter_mut()).zip(v.iter_mut());
+        for (((p, &g), m), v) in it {
+            *m = b1 * *m + (1.0 - b1) * g;
+            *v = b2 * *v + (1.0 - b2) * g * g;
+            *p -= rate * *m / (v.sqrt() + eps);
+        }
     }
 }
 
 pub fn frobenius(g: &Mat) -> f64 {
-    g.as_slice()
-        .iter()
-        .map(|&x| x as f64 * x as f64)
-        .sum::<f64>()
-        .sqrt()
+    dot_f32(g.as_slice(), g.as_slice()).sqrt()
+}
+
+wide_fn! {
+    /// `sum_i a_i b_i` in f64, in four interleaved partial sums (lanes i mod 4), so that the
+    /// loop vectorises: a fixed order, the same on every machine.
+    fn dot_f32_into(a: &[f32], b: &[f32], out: &mut f64) {
+        let mut acc = [0.0f64; 4];
+        let (ca, cb) = (a.chunks_exact(4), b.chunks_exact(4));
+        let (ra, rb) = (ca.remainder(), cb.remainder());
+        for (x, y) in ca.zip(cb) {
+            for k in 0..4 {
+                acc[k] += x[k] as f64 * y[k] as f64;
+            }
+        }
+        for (k, (&x, &y)) in ra.iter().zip(rb).enumerate() {
+            acc[k] += x as f64 * y as f64;
+        }
+        *out = (acc[0] + acc[1]) + (acc[2] + acc[3]);
+    }
+}
+
+fn dot_f32(a: &[f32], b: &[f32]) -> f64 {
+    let mut out = 0.0;
+    dot_f32_into(a, b, &mut out);
+    out
+}
+
+wide_fn! {
+    /// One power-iteration step `x <- G^T (G x)` (G r x c column-major, `y` the r-vector in
+    /// between), each dot product in four interleaved partial sums as in [`dot_f32_into`].
+    fn gram_step(gs: &[f32], r: usize, x: &mut [f64], y: &mut [f64]) {
+        y.iter_mut().for_each(|a| *a = 0.0);
+        for (col, &xj) in gs.chunks_exact(r).zip(x.iter()) {
+            for (o, &v) in y.iter_mut().zip(col) {
+                *o += v as f64 * xj;
+            }
+        }
+        for (col, xj) in gs.chunks_exact(r).zip(x.iter_mut()) {
+            let mut acc = [0.0f64; 4];
+            let (cc, cy) = (col.chunks_exact(4), y.chunks_exact(4));
+            let (rc, ry) = (cc.remainder(), cy.remainder());
+            for (a, b) in cc.zip(cy) {
+                for k in 0..4 {
+                    acc[k] += a[k] as f64 * b[k];
+                }
+            }
+            for (k, (&a, &b)) in rc.iter().zip(ry).enumerate() {
+                acc[k] += a as f64 * b;
+            }
+            *xj = (acc[0] + acc[1]) + (acc[2] + acc[3]);
+        }
+    }
 }
 
 /// The largest singular value (power iteration on G^T G from a fixed start; a vector's 2-norm).
@@ -577,17 +645,7 @@ pub fn spectral_norm(g: &Mat) -> f64 {
     for _ in 0..200 {
         let nx = x.iter().map(|a| a * a).sum::<f64>().sqrt();
         x.iter_mut().for_each(|a| *a /= nx);
-        // y = G x, then x = G^T y (column-major: column j is gs[j r..(j + 1) r]).
-        y.iter_mut().for_each(|a| *a = 0.0);
-        for (j, col) in gs.chunks_exact(r).enumerate() {
-            let xj = x[j];
-            for (o, &v) in y.iter_mut().zip(col) {
-                *o += v as f64 * xj;
-            }
-        }
-        for (j, col) in gs.chunks_exact(r).enumerate() {
-            x[j] = col.iter().zip(&y).map(|(&v, &a)| v as f64 * a).sum();
-        }
+        gram_step(gs, r, &mut x, &mut y);
         let s = x.iter().map(|a| a * a).sum::<f64>().sqrt().sqrt();
         if (s - sigma).abs() <= 1e-9 * s {
             return s;

@@ -5,7 +5,7 @@ use super::op::{Node, Op};
 use super::pool::Spare;
 use super::{Span, Var};
 use crate::nn::params::{ParamId, Params};
-use crate::nn::tensor::{Mat, reshape};
+use crate::nn::tensor::{Mat, reshape, transpose_into};
 
 /// The reusable workspace behind a [`Graph`]. One per thread.
 #[derive(Default)]
@@ -270,14 +270,7 @@ impl<'a> Graph<'a> {
             Err(i) => i,
         };
         let cv = val(&t.nodes, &t.values, self.params, c);
-        let (r, q) = cv.shape();
-        let at = &mut t.hear_mats[2 * i + 1];
-        reshape(at, q, r, false);
-        for j in 0..q {
-            for row in 0..r {
-                at[(j, row)] = cv[(row, j)];
-            }
-        }
+        transpose_into(&mut t.hear_mats[2 * i + 1], cv);
         i
     }
 

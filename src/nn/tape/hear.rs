@@ -10,7 +10,7 @@ use super::{Span, Var};
 use crate::nn::kernel::{self, wide_fn};
 use crate::nn::lstm_cell;
 use crate::nn::params::Params;
-use crate::nn::tensor::{Mat, gemm, gemm_cols, gemm_inner_cols, reshape};
+use crate::nn::tensor::{Mat, gemm, gemm_cols, gemm_inner_cols, reshape, transpose_into};
 
 /// A recorded [`Graph::hear_linear`]: `base + W x + C (M x) + b_W + b_C`.
 #[derive(Clone, Copy, Debug)]
@@ -227,14 +227,15 @@ impl<'a> Graph<'a> {
         let (a, at) = t.hear_mats[2 * i..2 * i + 2].split_at_mut(1);
         let (a, at) = (&mut a[0], &mut at[0]);
         reshape(a, r, q, false);
-        reshape(at, q, r, false);
-        for j in 0..q {
-            for row in 0..r {
-                let e = wv[(row, j)] - wk * cv[(row, j)];
-                a[(row, j)] = e;
-                at[(j, row)] = e;
-            }
+        let it = a
+            .as_mut_slice()
+            .iter_mut()
+            .zip(wv.as_slice())
+            .zip(cv.as_slice());
+        for ((e, &w), &c) in it {
+            *e = w - wk * c;
         }
+        transpose_into(at, a);
         i
     }
 }
