@@ -111,8 +111,11 @@ pub fn render(app: &App, f: &mut Frame, area: Rect) {
             .iter()
             .map(|k| Constraint::Length((k.len() as u16).max(3) + 3)),
     );
+    // With the task's own columns beside it, the action distribution gets less room (combat's
+    // 15 actions are cut with an ellipsis, the chosen one is in `act`).
+    let probs_max = if e > 0 { 20 } else { 40 };
     widths.extend([
-        Constraint::Length((5 * names.len() as u16).clamp(10, 40)),
+        Constraint::Length((5 * names.len() as u16).clamp(10, probs_max)),
         Constraint::Length(6),
         Constraint::Length(7),
         Constraint::Length(6),
@@ -120,13 +123,12 @@ pub fn render(app: &App, f: &mut Frame, area: Rect) {
     ]);
     let [table_area, info] =
         Layout::vertical([Constraint::Min(5), Constraint::Length(4)]).areas(right);
-    // A narrow table drops hears, |c|, who, the task's own columns and pos (in that order), and
+    // A narrow table drops hears, |c|, who, pos and the task's own columns (in that order), and
     // fits its cells to the widths it gets (fewer decimals, then `…`), never cutting one
     // silently.
     let inner = table_area.width.saturating_sub(2);
-    let mut drop_order = vec![7 + e, 6 + e, 1];
+    let mut drop_order = vec![7 + e, 6 + e, 1, 2];
     drop_order.extend((3..3 + e).rev());
-    drop_order.push(2);
     let keep = fit::keep_columns(inner, &widths, &drop_order);
     let widths = fit::pick(&widths, &keep);
     let header = Row::new(fit::row(&fit::pick(&header, &keep), inner, &widths)).style(theme::TITLE);
