@@ -665,3 +665,40 @@ fn the_agent_table_scrolls_with_the_selection() {
     assert!(sc.contains(&format!("│{:<5}", slot + 1)), "{sc}");
     app.quit();
 }
+
+#[test]
+fn charts_draw_each_update_of_the_first_epoch_before_it_ends() {
+    use commnet::tui::worker::UpdatePoint;
+    let dir = tempfile::tempdir().unwrap();
+    let mut app = App::new(dir.path().to_path_buf(), 1, traffic_cfg(), None);
+    wait_for(&mut app, "the first snapshot", |a| a.snapshot.is_some());
+    let braille = |sc: &str| {
+        sc.chars()
+            .filter(|c| ('\u{2801}'..='\u{28ff}').contains(c))
+            .count()
+    };
+    let mut s = running(&app);
+    s.metrics.clear();
+    s.partial.clear();
+    app.accept(s.clone());
+    let empty = screen(&app, 120, 36);
+    assert_eq!(braille(&empty), 0, "nothing to draw yet: {empty}");
+    let upe = s.updates_per_epoch.max(1) as f64;
+    s.partial = (1..=30)
+        .map(|u| UpdatePoint {
+            x: u as f64 / upe,
+            score: 0.1 + 0.01 * u as f64,
+            failure: 0.9 - 0.01 * u as f64,
+            reward: -5.0 + 0.1 * u as f64,
+            baseline_loss: 1.0 / u as f64,
+            xent: 0.0,
+        })
+        .collect();
+    app.accept(s);
+    let sc = screen(&app, 120, 36);
+    assert!(
+        braille(&sc) > 30,
+        "score, failure, reward and baseline curves are drawn from the updates: {sc}"
+    );
+    app.quit();
+}

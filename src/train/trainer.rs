@@ -558,6 +558,14 @@ impl Trainer {
     }
 
     /// The names of the task's own outcome values ([`Env::outcome_names`]).
+    /// Agent slots per episode (the task's J), by which the supervised loss is averaged.
+    pub fn slots(&self) -> usize {
+        self.shards
+            .first()
+            .and_then(|s| s.envs.first())
+            .map_or(1, |e| e.spec().n_slots)
+    }
+
     pub fn outcome_names(&self) -> &'static [&'static str] {
         self.shards
             .first()

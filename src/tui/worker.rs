@@ -4,6 +4,7 @@
 
 use crate::analysis::record::{Recording, record_episodes};
 use crate::session::{Session, TrainOutcome};
+use crate::train::rollout::ShardStats;
 use crate::train::{EpochMetrics, ExperimentConfig, Trainer};
 use std::cell::{Cell, RefCell};
 use std::path::PathBuf;
@@ -50,6 +51,9 @@ pub struct Snapshot {
     pub updates_per_epoch: usize,
     pub updates: u64,
     pub metrics: Vec<EpochMetrics>,
+    /// The epoch in progress, one point per update (at epoch `epoch + u / updates_per_epoch`),
+    /// so the charts move before the first epoch ends.
+    pub partial: Vec<UpdatePoint>,
     pub episodes_per_s: f64,
     pub agent_steps_per_s: f64,
     pub elapsed_s: f64,
@@ -57,6 +61,38 @@ pub struct Snapshot {
     pub message: Option<String>,
     /// The live episode (one), with the geometry to draw it.
     pub episode: Option<Arc<Recording>>,
+}
+
+/// One update's statistics, on the charts' epoch axis (`x` is fractional within an epoch).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct UpdatePoint {
+    pub x: f64,
+    pub score: f64,
+    pub failure: f64,
+    pub reward: f64,
+    pub baseline_loss: f64,
+    pub xent: f64,
+}
+
+impl UpdatePoint {
+    /// The same quantities an epoch's metrics report, over one update's episodes.
+    pub fn of(tr: &Trainer, s: &ShardStats) -> Self {
+        let eps = s.episodes.max(1) as f64;
+        let upe = tr.cfg.train.updates_per_epoch.max(1) as f64;
+        let j = tr.slots() as f64;
+        UpdatePoint {
+            x: tr.epoch as f64 + tr.progress.updates as f64 / upe,
+            score: s.score / eps,
+            failure: 1.0 - s.successes as f64 / eps,
+            reward: s.reward / eps,
+            baseline_loss: if s.return_count > 0 {
+                s.baseline_sq / s.return_count as f64
+            } else {
+                0.0
+            },
+            xent: s.xent / (eps * j),
+        }
+    }
 }
 
 /// Where the worker's run comes from.
@@ -133,6 +169,7 @@ fn snapshot(
         updates_per_epoch: tr.cfg.train.updates_per_epoch,
         updates: tr.update,
         metrics: metrics.to_vec(),
+        partial: Vec::new(),
         episodes_per_s: rate.0,
         agent_steps_per_s: rate.1,
         elapsed_s: tr.wall_s,
@@ -226,6 +263,7 @@ fn worker_main(
         let live: RefCell<Option<Arc<Recording>>> = RefCell::new(None);
         let rate = Cell::new((0.0, 0.0));
         let shared_metrics = RefCell::new(std::mem::take(&mut metrics));
+        let partial: RefCell<Vec<UpdatePoint>> = RefCell::new(Vec::new());
         // The trainer adds to its wall time only at epoch ends and stops: the clock the UI shows
         // is that total plus the time trained since this loop started.
         let (wall0, t0) = (session.trainer.wall_s, Instant::now());
@@ -240,6 +278,7 @@ fn worker_main(
                 None,
             );
             s.elapsed_s = wall0 + t0.elapsed().as_secs_f64();
+            s.partial = partial.borrow().clone();
             s
         };
         let res = {
@@ -248,9 +287,11 @@ fn worker_main(
                 &stop,
                 |m, tr| {
                     shared_metrics.borrow_mut().push(m.clone());
+                    partial.borrow_mut().clear();
                     let _ = stx2.send(running(tr, live.borrow().clone(), rate.get()));
                 },
                 |tr, _, s| {
+                    partial.borrow_mut().push(UpdatePoint::of(tr, s));
                     window.1 += s.episodes;
                     window.2 += s.agent_steps;
                     let dt = window.0.elapsed().as_secs_f64();
@@ -371,6 +412,7 @@ fn fail(stx: &Sender<Snapshot>, msg: String) {
         updates_per_epoch: 0,
         updates: 0,
         metrics: Vec::new(),
+        partial: Vec::new(),
         episodes_per_s: 0.0,
         agent_steps_per_s: 0.0,
         elapsed_s: 0.0,

@@ -201,7 +201,14 @@ pub fn render(app: &App, f: &mut Frame, area: Rect) {
             left,
         ),
     }
-    render_curves(f, right, &s.metrics, app.smoothing, s.supervised);
+    render_curves(
+        f,
+        right,
+        &s.metrics,
+        &s.partial,
+        app.smoothing,
+        s.supervised,
+    );
 }
 
 /// What the score and failure curves measure, per task.
@@ -257,12 +264,14 @@ fn bounds(v: &[(f64, f64)]) -> [f64; 2] {
 }
 
 /// The curves: score, failure and curriculum; reward and baseline loss (REINFORCE) or
-/// cross-entropy (supervised). With `smoothing > 0` each series is drawn smoothed ([`ema`]),
-/// its raw points dimmed behind it.
+/// cross-entropy (supervised), one point per finished epoch followed by one per update of the
+/// epoch in progress (`partial`), so the charts move before the first epoch ends. With
+/// `smoothing > 0` each series is drawn smoothed ([`ema`]), its raw points dimmed behind it.
 pub fn render_curves(
     f: &mut Frame,
     area: Rect,
     metrics: &[crate::train::EpochMetrics],
+    partial: &[crate::tui::worker::UpdatePoint],
     smoothing: f64,
     supervised: bool,
 ) {
@@ -284,21 +293,32 @@ pub fn render_curves(
     } else {
         String::new()
     };
-    let n = metrics.len().max(2) as f64;
-    let score: Vec<(f64, f64)> = metrics.iter().map(|m| (m.epoch as f64, m.score)).collect();
-    let fail: Vec<(f64, f64)> = metrics
-        .iter()
-        .map(|m| (m.epoch as f64, m.failure))
-        .collect();
+    // The epoch axis: 1..n over finished epochs, from 0 while the first is in progress.
+    let n = (metrics.len() + usize::from(!partial.is_empty())).max(2) as f64;
+    let xb = [
+        if metrics.is_empty() && !partial.is_empty() {
+            0.0
+        } else {
+            1.0
+        },
+        n,
+    ];
+    let points = |e: fn(&crate::train::EpochMetrics) -> f64,
+                  u: fn(&crate::tui::worker::UpdatePoint) -> f64| {
+        metrics
+            .iter()
+            .map(|m| (m.epoch as f64, e(m)))
+            .chain(partial.iter().map(|p| (p.x, u(p))))
+            .collect::<Vec<(f64, f64)>>()
+    };
+    let score = points(|m| m.score, |p| p.score);
+    let fail = points(|m| m.failure, |p| p.failure);
     let cur: Vec<(f64, f64)> = metrics
         .iter()
         .filter_map(|m| m.curriculum_value.map(|v| (m.epoch as f64, v)))
         .collect();
-    let reward: Vec<(f64, f64)> = metrics.iter().map(|m| (m.epoch as f64, m.reward)).collect();
-    let bl: Vec<(f64, f64)> = metrics
-        .iter()
-        .map(|m| (m.epoch as f64, m.baseline_loss))
-        .collect();
+    let reward = points(|m| m.reward, |p| p.reward);
+    let bl = points(|m| m.baseline_loss, |p| p.baseline_loss);
     let last = metrics.last();
     let (score_s, fail_s, cur_s) = (sm(&score), sm(&fail), sm(&cur));
     fn line<'a>(name: &'static str, data: &'a [(f64, f64)], color: Color) -> Dataset<'a> {
@@ -336,12 +356,7 @@ pub fn render_curves(
         ),
         None => " score / failure (no epoch yet) ".into(),
     };
-    let x_axis = || {
-        Axis::default()
-            .bounds([1.0, n])
-            .labels(vec![Line::raw("1"), Line::raw(format!("{}", n as usize))])
-            .style(theme::DIM)
-    };
+    let x_axis = || x_axis(xb);
     // Fitted to the data (all three are fractions: kept within 0..1), so a curve that moves
     // between 0.02 and 0.05 is not a flat line at the bottom.
     let all: Vec<(f64, f64)> = score.iter().chain(&fail).chain(&cur).copied().collect();
@@ -376,10 +391,10 @@ pub fn render_curves(
             " {name} {}{smoothed} ",
             v.map(|v| format!("{v:.*}", d + 1)).unwrap_or_default()
         );
-        single_series(f, area, title, data, &sm(data), theme::series(i), d, n);
+        single_series(f, area, title, data, &sm(data), theme::series(i), d, xb);
     };
     if supervised {
-        let xent: Vec<(f64, f64)> = metrics.iter().map(|m| (m.epoch as f64, m.xent)).collect();
+        let xent = points(|m| m.xent, |p| p.xent);
         series(
             f,
             b,
@@ -411,6 +426,17 @@ pub fn render_curves(
     }
 }
 
+/// The epoch axis, labelled at its two ends.
+fn x_axis(xb: [f64; 2]) -> Axis<'static> {
+    Axis::default()
+        .bounds(xb)
+        .labels(vec![
+            Line::raw(format!("{}", xb[0] as usize)),
+            Line::raw(format!("{}", xb[1] as usize)),
+        ])
+        .style(theme::DIM)
+}
+
 /// One series over epochs 1..n, with its own y range and `digits` decimals on the y labels.
 /// `shown` is the line drawn in `color` (the smoothed data, or the data itself); raw points
 /// that differ from it are dimmed behind.
@@ -423,7 +449,7 @@ fn single_series(
     shown: &[(f64, f64)],
     color: Color,
     digits: usize,
-    n: f64,
+    xb: [f64; 2],
 ) {
     let yb = bounds(data);
     let mut ds = Vec::new();
@@ -445,12 +471,7 @@ fn single_series(
     );
     let chart = Chart::new(ds)
         .block(Block::default().borders(Borders::ALL).title(title))
-        .x_axis(
-            Axis::default()
-                .bounds([1.0, n])
-                .labels(vec![Line::raw("1"), Line::raw(format!("{}", n as usize))])
-                .style(theme::DIM),
-        )
+        .x_axis(x_axis(xb))
         .y_axis(
             Axis::default()
                 .bounds(yb)
