@@ -1,55 +1,13 @@
 //! The workbench's screens, rendered into ratatui's TestBackend, and the App driven by keys.
 
+mod common;
 use commnet::session::Session;
-use commnet::train::{ExperimentConfig, presets};
+use commnet::train::presets;
 use commnet::tui::app::{App, Tab};
-use commnet::tui::ui;
-use ratatui::Terminal;
-use ratatui::backend::TestBackend;
-use ratatui::crossterm::event::{KeyCode, KeyEvent, KeyModifiers};
+use common::*;
+use ratatui::crossterm::event::KeyCode;
 use std::sync::atomic::AtomicBool;
-use std::time::{Duration, Instant};
-
-fn traffic_cfg() -> ExperimentConfig {
-    presets::load("traffic-medium-commnet-mlp")
-        .unwrap()
-        .with_overrides(&[
-            "train.episodes_per_update=8".into(),
-            "train.updates_per_epoch=2".into(),
-            "train.epochs=50".into(),
-        ])
-        .unwrap()
-}
-
-fn screen(app: &App, w: u16, h: u16) -> String {
-    let mut t = Terminal::new(TestBackend::new(w, h)).unwrap();
-    t.draw(|f| ui::render(app, f)).unwrap();
-    let buf = t.backend().buffer();
-    let mut s = String::new();
-    for y in 0..buf.area.height {
-        for x in 0..buf.area.width {
-            s.push_str(buf[(x, y)].symbol());
-        }
-        s.push('\n');
-    }
-    s
-}
-
-fn key(app: &mut App, c: KeyCode) {
-    app.on_key(KeyEvent::new(c, KeyModifiers::NONE));
-}
-
-fn wait_for(app: &mut App, what: &str, mut cond: impl FnMut(&App) -> bool) {
-    let start = Instant::now();
-    while !cond(app) {
-        assert!(
-            start.elapsed() < Duration::from_secs(120),
-            "timed out waiting for {what}"
-        );
-        std::thread::sleep(Duration::from_millis(10));
-        app.poll_worker();
-    }
-}
+use std::time::Duration;
 
 #[test]
 fn train_view_ready_screen() {

@@ -2,13 +2,11 @@
 //! episode view with the agent table's combat columns and the map's hits, and take the wheel
 //! on a shot.
 
+mod common;
 use commnet::train::{ExperimentConfig, presets};
 use commnet::tui::app::{App, Tab};
-use commnet::tui::ui;
-use ratatui::Terminal;
-use ratatui::backend::TestBackend;
-use ratatui::crossterm::event::{KeyCode, KeyEvent, KeyModifiers};
-use std::time::{Duration, Instant};
+use common::*;
+use ratatui::crossterm::event::KeyCode;
 
 /// A 7x7 map with teams placed close (offsets of 2), so the first episode has fighting in it.
 fn combat_cfg() -> ExperimentConfig {
@@ -21,36 +19,6 @@ fn combat_cfg() -> ExperimentConfig {
             "task.size=7".into(),
         ])
         .unwrap()
-}
-
-fn screen(app: &App, w: u16, h: u16) -> String {
-    let mut t = Terminal::new(TestBackend::new(w, h)).unwrap();
-    t.draw(|f| ui::render(app, f)).unwrap();
-    let buf = t.backend().buffer();
-    let mut s = String::new();
-    for y in 0..buf.area.height {
-        for x in 0..buf.area.width {
-            s.push_str(buf[(x, y)].symbol());
-        }
-        s.push('\n');
-    }
-    s
-}
-
-fn key(app: &mut App, c: KeyCode) {
-    app.on_key(KeyEvent::new(c, KeyModifiers::NONE));
-}
-
-fn wait_for(app: &mut App, what: &str, mut cond: impl FnMut(&App) -> bool) {
-    let start = Instant::now();
-    while !cond(app) {
-        assert!(
-            start.elapsed() < Duration::from_secs(120),
-            "timed out waiting for {what}"
-        );
-        std::thread::sleep(Duration::from_millis(10));
-        app.poll_worker();
-    }
 }
 
 #[test]

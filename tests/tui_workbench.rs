@@ -1,51 +1,14 @@
 //! The workbench's conveniences: the mouse, the Runs list's filter and sort, the legend, the
 //! palette, chart smoothing, the resume offer, cells fitted at 80x24 and the levers views.
 
+mod common;
 use commnet::session::Session;
-use commnet::train::{ExperimentConfig, presets};
+use commnet::train::presets;
 use commnet::tui::app::{App, Tab};
-use commnet::tui::{theme, ui};
-use ratatui::Terminal;
-use ratatui::backend::TestBackend;
-use ratatui::buffer::Buffer;
-use ratatui::crossterm::event::{
-    KeyCode, KeyEvent, KeyModifiers, MouseButton, MouseEvent, MouseEventKind,
-};
+use commnet::tui::theme;
+use common::*;
+use ratatui::crossterm::event::{KeyCode, KeyModifiers, MouseButton, MouseEvent, MouseEventKind};
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::time::{Duration, Instant};
-
-fn traffic_cfg() -> ExperimentConfig {
-    presets::load("traffic-medium-commnet-mlp")
-        .unwrap()
-        .with_overrides(&[
-            "train.episodes_per_update=8".into(),
-            "train.updates_per_epoch=2".into(),
-            "train.epochs=50".into(),
-        ])
-        .unwrap()
-}
-
-fn buffer(app: &App, w: u16, h: u16) -> Buffer {
-    let mut t = Terminal::new(TestBackend::new(w, h)).unwrap();
-    t.draw(|f| ui::render(app, f)).unwrap();
-    t.backend().buffer().clone()
-}
-
-fn screen(app: &App, w: u16, h: u16) -> String {
-    let buf = buffer(app, w, h);
-    let mut s = String::new();
-    for y in 0..buf.area.height {
-        for x in 0..buf.area.width {
-            s.push_str(buf[(x, y)].symbol());
-        }
-        s.push('\n');
-    }
-    s
-}
-
-fn key(app: &mut App, c: KeyCode) {
-    app.on_key(KeyEvent::new(c, KeyModifiers::NONE));
-}
 
 fn mouse(app: &mut App, kind: MouseEventKind, column: u16, row: u16) {
     app.on_mouse(MouseEvent {
@@ -58,18 +21,6 @@ fn mouse(app: &mut App, kind: MouseEventKind, column: u16, row: u16) {
 
 fn click(app: &mut App, column: u16, row: u16) {
     mouse(app, MouseEventKind::Down(MouseButton::Left), column, row);
-}
-
-fn wait_for(app: &mut App, what: &str, mut cond: impl FnMut(&App) -> bool) {
-    let start = Instant::now();
-    while !cond(app) {
-        assert!(
-            start.elapsed() < Duration::from_secs(120),
-            "timed out waiting for {what}"
-        );
-        std::thread::sleep(Duration::from_millis(10));
-        app.poll_worker();
-    }
 }
 
 /// `n` run folders `run-00..` whose config is unreadable (they list, as broken runs).
