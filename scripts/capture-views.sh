@@ -43,6 +43,10 @@ for size in 80x24 140x45; do
   keys 2; cap levers-episode
   keys q; sleep 3
 done
+# Below the minimum size the workbench says so and waits for a larger window.
+W=70; H=20; OUT=$ROOT/docs/screens
+start "$B --dir $WORK/lev tui --threads 1"
+cap too-small
 tmux kill-session -t $S 2>/dev/null
 rm -rf "$WORK"
 ls -la "$ROOT/docs/screens/80x24" "$ROOT/docs/screens/140x45"
