@@ -495,3 +495,58 @@ fn exports_read_back_and_compare_shows_the_runs_side_by_side() {
     );
     assert!(line("model").contains("comm_net-mlp-supervised"), "{text}");
 }
+
+#[test]
+fn finished_records_keep_their_weights_without_optimiser_state_and_still_evaluate() {
+    let d = tempfile::tempdir().unwrap();
+    let runs = d.path().join("runs");
+    let out = d.path().join("t.md");
+    reproduce(
+        &runs,
+        &out,
+        &["--only", "commnet-supervised", "--seeds", "1"],
+    );
+    let run = runs.join("levers-commnet-supervised-s1");
+    assert!(!run.join("checkpoint.prev.bin").exists());
+    let (meta, tensors) = commnet::runs::read_archive(&run.join("checkpoint.bin")).unwrap();
+    assert!(!tensors.is_empty());
+    assert!(
+        tensors.iter().all(|t| t.name.starts_with("param/")),
+        "{:?}",
+        tensors.iter().map(|t| &t.name).collect::<Vec<_>>()
+    );
+    assert_eq!(meta["n_opt"], 0);
+    // `commnet eval` on the record gives the evaluation it holds.
+    let recorded = eval_score(&runs, "levers-commnet-supervised-s1");
+    let text = commnet(
+        &[
+            "--dir",
+            runs.to_str().unwrap(),
+            "eval",
+            "levers-commnet-supervised-s1",
+            "--episodes",
+            "16",
+            "--seed",
+            "0",
+        ],
+        true,
+    );
+    let evals = lines(&run.join("evals.jsonl"));
+    assert_eq!(evals.len(), 2, "{text}");
+    assert_eq!(evals[1]["score"].as_f64().unwrap(), recorded);
+    // Without weights the table still builds from the evaluations.
+    let table = std::fs::read_to_string(&out).unwrap();
+    reproduce(
+        &runs,
+        &out,
+        &[
+            "--only",
+            "commnet-supervised",
+            "--seeds",
+            "1",
+            "--drop-weights",
+        ],
+    );
+    assert!(!run.join("checkpoint.bin").exists());
+    assert_eq!(std::fs::read_to_string(&out).unwrap(), table);
+}

@@ -47,6 +47,13 @@ pub struct ReproduceArgs {
     /// Write the table here (default: docs/results/TABLE.md).
     #[arg(long, value_name = "FILE")]
     pub out: Option<PathBuf>,
+    /// bAbI (table4): the data folder, to train or evaluate its runs (else `COMMNET_BABI_DIR`).
+    #[arg(long, value_name = "DIR")]
+    pub babi_dir: Option<PathBuf>,
+    /// Keep no weights in the table's finished, evaluated records (the table needs only their
+    /// evaluations; by default their final weights are kept, without the optimiser's state).
+    #[arg(long)]
+    pub drop_weights: bool,
 }
 
 #[derive(clap::Args, Debug)]
@@ -86,6 +93,18 @@ pub struct RunArgs {
     pub index: usize,
     #[arg(long)]
     pub threads: Option<usize>,
+    /// bAbI lines: the data folder (else `COMMNET_BABI_DIR`).
+    #[arg(long, value_name = "DIR")]
+    pub babi_dir: Option<PathBuf>,
+    /// Keep no weights in the line's record once it is finished and evaluated.
+    #[arg(long)]
+    pub drop_weights: bool,
+}
+
+/// The bAbI data folder: `--babi-dir`, else `COMMNET_BABI_DIR`.
+fn babi_data(flag: Option<&Path>) -> Option<PathBuf> {
+    flag.map(Path::to_path_buf)
+        .or_else(|| std::env::var_os("COMMNET_BABI_DIR").map(PathBuf::from))
 }
 
 /// `12s`, `5m12s`, `1h02m`.
@@ -154,7 +173,12 @@ fn outcome_text(o: &Outcome) -> String {
 }
 
 /// Trains and evaluates the plan's lines in order; false if stopped by Ctrl-C.
-fn run_lines(records: &Path, lines: &[PlanLine], threads: usize) -> Result<bool> {
+fn run_lines(
+    records: &Path,
+    lines: &[PlanLine],
+    threads: usize,
+    babi_dir: Option<&Path>,
+) -> Result<bool> {
     let stop = super::commands::install_ctrlc();
     let mut bar = ProgressLine::new();
     let cells_total = {
@@ -178,7 +202,9 @@ fn run_lines(records: &Path, lines: &[PlanLine], threads: usize) -> Result<bool>
             i + 1,
             lines.len()
         );
-        let o = ensure_line(records, line, threads, &stop, &mut |p| bar.show(&prefix, p))?;
+        let o = ensure_line(records, line, threads, babi_dir, &stop, &mut |p| {
+            bar.show(&prefix, p)
+        })?;
         bar.clear();
         outln!(
             "{prefix} {} seed {}: {}",
@@ -193,15 +219,23 @@ fn run_lines(records: &Path, lines: &[PlanLine], threads: usize) -> Result<bool>
     Ok(true)
 }
 
+/// Strips a finished, evaluated record of what the records do not keep (docs/reproduce.md).
+fn compact(records: &Path, run_id: &str, weights: bool) -> Result<()> {
+    runner::compact(records, run_id, weights)
+        .with_context(|| format!("cannot compact the record {run_id}"))?;
+    Ok(())
+}
+
 fn ensure_line(
     records: &Path,
     line: &PlanLine,
     threads: usize,
+    babi_dir: Option<&Path>,
     stop: &AtomicBool,
     progress: &mut dyn FnMut(&Progress<'_>),
 ) -> Result<Outcome> {
     let cfg = line.config()?;
-    runner::ensure(records, &cfg, threads, stop, progress)
+    runner::ensure(records, &cfg, threads, babi_dir, stop, progress)
         .with_context(|| format!("cell {} seed {} ({})", line.cell, line.seed, line.preset))
 }
 
@@ -211,7 +245,12 @@ pub fn reproduce(records: &Path, a: &ReproduceArgs) -> Result<()> {
     if a.from.is_none() && !a.no_train {
         let t = threads(a.threads)?;
         let lines = plan::plan(&table, a.seeds, &a.only, &a.sets)?;
-        if !run_lines(records, &lines, t)? {
+        if !run_lines(
+            records,
+            &lines,
+            t,
+            babi_data(a.babi_dir.as_deref()).as_deref(),
+        )? {
             // Non-zero, so that a script or job runner knows the table was not written.
             bail!("stopped before the table was written; run the same command to resume");
         }
@@ -222,6 +261,13 @@ pub fn reproduce(records: &Path, a: &ReproduceArgs) -> Result<()> {
     let index = RunIndex::scan(records);
     let cells = report::summarize(&table, &index, &a.sets)
         .with_context(|| format!("cannot read the records in {}", records.display()))?;
+    if a.from.is_none() {
+        // The records keep what the table needs (docs/reproduce.md); a sweep's folder given
+        // with --from is read, never written.
+        for r in cells.iter().flat_map(|c| &c.records.done) {
+            compact(records, &r.run_id, !a.drop_weights)?;
+        }
+    }
     let md = report::render(&table, &cells, &a.sets);
     let out = a
         .out
@@ -273,7 +319,10 @@ pub fn sweep(records: &Path, a: &SweepArgs) -> Result<()> {
             let stop = super::commands::install_ctrlc();
             let mut bar = ProgressLine::new();
             let prefix = format!("[plan line {} of {}]", r.index, lines.len());
-            let o = ensure_line(records, line, t, &stop, &mut |p| bar.show(&prefix, p))?;
+            let data = babi_data(r.babi_dir.as_deref());
+            let o = ensure_line(records, line, t, data.as_deref(), &stop, &mut |p| {
+                bar.show(&prefix, p)
+            })?;
             bar.clear();
             outln!(
                 "{prefix} {} seed {}: {}",
@@ -288,6 +337,7 @@ pub fn sweep(records: &Path, a: &SweepArgs) -> Result<()> {
                     r.index
                 );
             }
+            compact(records, &o.run_id, !r.drop_weights)?;
         }
     }
     Ok(())

@@ -8,6 +8,7 @@
 //! of a table as a sweep plan, one run per line, for job arrays on other machines, and
 //! [`export`] hands a run's history to other tools (CSV, JSON Lines, marl-eval, TensorBoard).
 
+pub mod babi;
 pub mod export;
 pub mod plan;
 pub mod records;
@@ -31,8 +32,11 @@ pub enum ReproError {
         cell: String,
         available: String,
     },
-    #[error("{table} is not yet reproducible by this command: {why}")]
-    NotYet { table: String, why: String },
+    #[error(
+        "{preset} seed {seed} needs the bAbI data to be trained or evaluated: give --babi-dir DIR \
+         or set COMMNET_BABI_DIR (the folder of the bAbI v1.2 tarball, docs/babi.md)"
+    )]
+    NoBabiData { preset: String, seed: u64 },
     #[error("plan line {line}: {detail}")]
     Plan { line: usize, detail: String },
     #[error("run {run}: {detail}")]

@@ -9,7 +9,7 @@
 
 use super::ReproError;
 use crate::runs::{RunDir, RunState, list_runs};
-use crate::train::{ExperimentConfig, presets};
+use crate::train::{ExperimentConfig, TaskConfig, presets};
 use serde_json::Value;
 use std::path::Path;
 
@@ -28,12 +28,32 @@ pub fn cell_config(
     Ok(cfg.with_overrides(overrides)?)
 }
 
-/// The part of a configuration that decides what a run measures.
+/// The part of a configuration that decides what a run measures. A bAbI run saves the data
+/// folder it was given (`--babi-dir`), a path of the machine it trained on: which data it read
+/// is `data.set` (and the checkpoint's file hashes), so the folder is not compared.
 fn protocol(cfg: &ExperimentConfig) -> ExperimentConfig {
-    ExperimentConfig {
+    let mut p = ExperimentConfig {
         description: None,
         paper_cell: None,
         ..cfg.clone()
+    };
+    if let TaskConfig::Babi(b) = &mut p.task {
+        b.data.dir = None;
+    }
+    p
+}
+
+/// Whether the configuration is a bAbI one (trained by its own session, evaluated on the test
+/// files rather than on fresh episodes).
+pub fn is_babi(cfg: &ExperimentConfig) -> bool {
+    matches!(cfg.task, TaskConfig::Babi(_))
+}
+
+/// The epochs the configuration trains (bAbI keeps them in `task.train`).
+pub fn epochs_of(cfg: &ExperimentConfig) -> usize {
+    match &cfg.task {
+        TaskConfig::Babi(b) => b.train.epochs,
+        _ => cfg.train.epochs,
     }
 }
 
@@ -96,12 +116,24 @@ impl RunIndex {
 pub fn is_finished(run: &RunDir, cfg: &ExperimentConfig) -> bool {
     let finished = matches!(
         run.read_status(),
-        Ok(Some(s)) if s.state == RunState::Finished && s.epochs_done == cfg.train.epochs
+        Ok(Some(s)) if s.state == RunState::Finished && s.epochs_done == epochs_of(cfg)
     );
     finished
         && run
             .read_metrics::<Value>()
-            .is_ok_and(|m| m.len() == cfg.train.epochs)
+            .is_ok_and(|m| m.len() == epochs_of(cfg))
+}
+
+/// Whether `e` is an evaluation under the protocol ([`EVAL_SEED`], sampled, `episodes`
+/// episodes; for bAbI: the test files, best-validation parameters, as `commnet eval`).
+fn under_protocol(e: &Value, cfg: &ExperimentConfig, episodes: usize) -> bool {
+    let u = |k: &str| e.get(k).and_then(Value::as_u64);
+    if is_babi(cfg) {
+        return e.get("task_error").is_some_and(Value::is_object);
+    }
+    u("eval_seed") == Some(EVAL_SEED)
+        && u("episodes") == Some(episodes as u64)
+        && e.get("greedy").and_then(Value::as_bool) == Some(false)
 }
 
 /// The run's evaluation under the protocol ([`EVAL_SEED`], sampled, `episodes` episodes) of its
@@ -113,12 +145,24 @@ pub fn final_eval(
 ) -> Result<Option<Value>, ReproError> {
     let evals: Vec<Value> = run.read_evals()?;
     Ok(evals.into_iter().find(|e| {
-        let u = |k: &str| e.get(k).and_then(Value::as_u64);
-        u("epoch") == Some(cfg.train.epochs as u64)
-            && u("eval_seed") == Some(EVAL_SEED)
-            && u("episodes") == Some(episodes as u64)
-            && e.get("greedy").and_then(Value::as_bool) == Some(false)
+        e.get("epoch").and_then(Value::as_u64) == Some(epochs_of(cfg) as u64)
+            && under_protocol(e, cfg, episodes)
     }))
+}
+
+/// The latest evaluation under the protocol of a checkpoint before the end (a run still in
+/// progress evaluated on the way), as (epoch, report).
+pub fn latest_eval(
+    run: &RunDir,
+    cfg: &ExperimentConfig,
+    episodes: usize,
+) -> Result<Option<(usize, Value)>, ReproError> {
+    let evals: Vec<Value> = run.read_evals()?;
+    Ok(evals
+        .into_iter()
+        .filter(|e| under_protocol(e, cfg, episodes))
+        .filter_map(|e| Some((e.get("epoch")?.as_u64()? as usize, e)))
+        .max_by_key(|(epoch, _)| *epoch))
 }
 
 /// One seed's contribution to a cell.
@@ -131,6 +175,21 @@ pub struct SeedResult {
     pub episodes: usize,
     /// Training wall time, seconds (the last epoch's `wall_s`: it adds up across resumes).
     pub wall_s: f64,
+    /// The whole evaluation report (a task's own outcomes, bAbI's training files).
+    pub eval: Value,
+}
+
+/// A seed whose run exists but is unfinished or not yet evaluated.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Pending {
+    pub seed: u64,
+    pub run_id: String,
+    /// Epochs trained so far, of `epochs`.
+    pub epochs_done: usize,
+    pub epochs: usize,
+    /// The latest evaluation under the protocol on the way, if any: (epoch, the metric in the
+    /// report's own unit). Not a result: the run has not ended.
+    pub provisional: Option<(usize, f64)>,
 }
 
 /// What the records hold for a cell.
@@ -138,8 +197,8 @@ pub struct SeedResult {
 pub struct CellRecords {
     /// Finished and evaluated runs, one per seed, by seed.
     pub done: Vec<SeedResult>,
-    /// Seeds whose run exists but is unfinished or not yet evaluated.
-    pub pending: Vec<u64>,
+    /// Seeds whose run exists but is unfinished or not yet evaluated, by seed.
+    pub pending: Vec<Pending>,
 }
 
 /// Collects the cell's results from `index`: for every seed, the run [`RunIndex::find`]
@@ -157,23 +216,44 @@ pub fn cell_records(
         let mut want = cfg.clone();
         want.seed = seed;
         let Some(r) = index.find(&want) else { continue };
-        let episodes = r.cfg.train.eval_episodes;
+        // bAbI is tested on its test files: no episodes.
+        let episodes = if is_babi(&r.cfg) {
+            0
+        } else {
+            r.cfg.train.eval_episodes
+        };
         let eval = if is_finished(&r.run, &r.cfg) {
             final_eval(&r.run, &r.cfg, episodes)?
         } else {
             None
         };
+        let number = |e: &Value| {
+            e.get(metric_key)
+                .and_then(Value::as_f64)
+                .ok_or_else(|| ReproError::Record {
+                    run: r.run.id().to_string(),
+                    detail: format!("its evaluation has no number `{metric_key}`"),
+                })
+        };
         let Some(eval) = eval else {
-            out.pending.push(seed);
+            let epochs_done = match r.run.read_status() {
+                Ok(Some(s)) => s.epochs_done,
+                _ => r.run.read_metrics::<Value>().map_or(0, |m| m.len()),
+            };
+            let provisional = match latest_eval(&r.run, &r.cfg, episodes)? {
+                Some((epoch, e)) => Some((epoch, number(&e)?)),
+                None => None,
+            };
+            out.pending.push(Pending {
+                seed,
+                run_id: r.run.id().to_string(),
+                epochs_done,
+                epochs: epochs_of(&r.cfg),
+                provisional,
+            });
             continue;
         };
-        let value = eval
-            .get(metric_key)
-            .and_then(Value::as_f64)
-            .ok_or_else(|| ReproError::Record {
-                run: r.run.id().to_string(),
-                detail: format!("its evaluation has no number `{metric_key}`"),
-            })?;
+        let value = number(&eval)?;
         let metrics: Vec<Value> = r.run.read_metrics()?;
         let wall_s = metrics
             .last()
@@ -186,6 +266,7 @@ pub fn cell_records(
             value,
             episodes,
             wall_s,
+            eval,
         });
     }
     Ok(out)

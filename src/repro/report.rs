@@ -106,8 +106,55 @@ pub fn command(table: &Table, overrides: &[String]) -> String {
     c
 }
 
+/// A task's own outcomes (Table 3's draw, loss, enemy health) as the mean over the seeds'
+/// final evaluations, `-` where a seed's report lacks one.
+fn outcomes_text(m: Metric, c: &CellSummary) -> Vec<String> {
+    m.outcomes()
+        .iter()
+        .map(|(key, _, scale)| {
+            let xs: Option<Vec<f64>> = c
+                .records
+                .done
+                .iter()
+                .map(|r| r.eval.get("outcomes")?.get(*key)?.as_f64())
+                .collect();
+            match xs.and_then(|xs| mean(&xs)) {
+                Some(x) => format!("{:.1}", x * scale),
+                None => "-".into(),
+            }
+        })
+        .collect()
+}
+
+/// Runs not yet counted: unfinished (with the epoch reached and the last evaluation on the way,
+/// which is not a result) or finished and not yet evaluated.
+fn pending_text(m: Metric, c: &CellSummary) -> String {
+    c.records
+        .pending
+        .iter()
+        .map(|p| {
+            let mut t = if p.epochs_done >= p.epochs {
+                format!("s{}: finished, not yet evaluated", p.seed)
+            } else {
+                format!(
+                    "s{}: in progress, epoch {}/{}",
+                    p.seed, p.epochs_done, p.epochs
+                )
+            };
+            if let Some((epoch, v)) = p.provisional {
+                let _ = write!(t, "; {} at epoch {epoch}", num(m, v * m.scale()));
+            }
+            t
+        })
+        .collect::<Vec<_>>()
+        .join("; ")
+}
+
 /// The table's Markdown.
 pub fn render(table: &Table, cells: &[CellSummary], overrides: &[String]) -> String {
+    if table.metric == Metric::BabiErrorPct {
+        return super::babi::render(table, cells, overrides);
+    }
     let m = table.metric;
     let mut s = String::new();
     let _ = writeln!(s, "# {}\n", table.title);
@@ -136,10 +183,31 @@ pub fn render(table: &Table, cells: &[CellSummary], overrides: &[String]) -> Str
             overrides.join(" ")
         );
     }
-    s.push_str(
-        "| column | model | preset | paper | ours | per seed | seeds | episodes | 95 % CI | wall time |\n",
+    let extra: String = m
+        .outcomes()
+        .iter()
+        .map(|(_, label, _)| format!(" {label} |"))
+        .collect();
+    if !m.outcomes().is_empty() {
+        let _ = writeln!(
+            s,
+            "Beside the metric, the mean over seeds of the evaluation's other outcomes: {}.\n",
+            m.outcomes()
+                .iter()
+                .map(|(_, label, _)| *label)
+                .collect::<Vec<_>>()
+                .join(", ")
+        );
+    }
+    let _ = writeln!(
+        s,
+        "| column | model | preset | paper | ours |{extra} per seed | seeds | episodes | 95 % CI | wall time |"
     );
-    s.push_str("|---|---|---|---|---|---|---|---|---|---|\n");
+    let _ = writeln!(
+        s,
+        "|---|---|---|---|---|{}---|---|---|---|---|",
+        "---|".repeat(m.outcomes().len())
+    );
     for c in cells {
         let ours = match (c.mean, c.std) {
             (Some(mu), Some(sd)) => format!("{} +- {}", num(m, mu), num(m, sd)),
@@ -157,17 +225,26 @@ pub fn render(table: &Table, cells: &[CellSummary], overrides: &[String]) -> Str
                 .collect::<Vec<_>>()
                 .join(", ")
         };
+        let per_seed = match (per_seed.as_str(), pending_text(m, c)) {
+            (_, p) if p.is_empty() => per_seed,
+            ("-", p) => p,
+            (d, p) => format!("{d}; {p}"),
+        };
         let mut seeds = seeds_text(c.values.len(), c.cell.seeds);
         if !c.records.pending.is_empty() {
             let _ = write!(seeds, " (+{} unfinished)", c.records.pending.len());
         }
+        let extra: String = outcomes_text(m, c)
+            .iter()
+            .map(|x| format!(" {x} |"))
+            .collect();
         let ci = c.ci95.map_or_else(
             || "-".to_string(),
             |(lo, hi)| format!("[{}, {}]", num(m, lo), num(m, hi)),
         );
         let _ = writeln!(
             s,
-            "| {} | {} | `{}` | {} | {} | {} | {} | {} | {} | {} |",
+            "| {} | {} | `{}` | {} | {} |{extra} {} | {} | {} | {} | {} |",
             c.cell.column,
             c.cell.row,
             c.cell.preset,
@@ -250,7 +327,7 @@ fn ordering(table: &Table, cells: &[CellSummary]) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::repro::records::SeedResult;
+    use crate::repro::records::{Pending, SeedResult};
     use crate::repro::tables::table;
 
     fn summary(t: &Table, id: &str, vals: &[f64]) -> CellSummary {
@@ -264,6 +341,7 @@ mod tests {
                 value: *v,
                 episodes: 1000,
                 wall_s: 10.0,
+                eval: serde_json::Value::Null,
             })
             .collect();
         let values: Vec<f64> = vals.iter().map(|v| v * 100.0).collect();
@@ -327,5 +405,59 @@ mod tests {
         let tiny = render(&t, &cells, &["train.epochs=2".into()]);
         assert!(tiny.contains("`commnet reproduce table2 --set train.epochs=2`"));
         assert!(tiny.contains("not the paper's protocol"));
+    }
+
+    #[test]
+    fn a_run_in_progress_is_shown_as_such_and_combat_cells_show_their_outcomes() {
+        let t = table("table3").unwrap();
+        let mut cells: Vec<CellSummary> = t.cells.iter().map(|c| summary(&t, &c.id, &[])).collect();
+        let i = t.cells.iter().position(|c| c.id == "commnet-mlp").unwrap();
+        cells[i].records.pending.push(Pending {
+            seed: 1,
+            run_id: "combat-commnet-mlp-s1".into(),
+            epochs_done: 250,
+            epochs: 300,
+            provisional: Some((244, 0.263)),
+        });
+        let j = t
+            .cells
+            .iter()
+            .position(|c| c.id == "independent-mlp")
+            .unwrap();
+        cells[j] = summary(&t, "independent-mlp", &[0.3, 0.4]);
+        for (r, (draw, hp)) in cells[j]
+            .records
+            .done
+            .iter_mut()
+            .zip([(0.5, 3.0), (0.4, 4.0)])
+        {
+            r.eval = serde_json::json!({"outcomes": {"win": r.value, "draw": draw,
+                "loss": 1.0 - r.value - draw, "enemy_health": hp}});
+        }
+        let md = render(&t, &cells, &[]);
+        assert!(
+            md.contains("| column | model | preset | paper | ours | draw % | loss % | enemy hp left | per seed |"),
+            "{md}"
+        );
+        assert!(
+            md.contains(
+                "| MLP | CommNet | `combat-commnet-mlp` | 44.5 +- 13.4 | - | - | - | - | \
+                 s1: in progress, epoch 250/300; 26.30 at epoch 244 | 0 of 3 (+1 unfinished) | 0 | - | - |"
+            ),
+            "{md}"
+        );
+        assert!(
+            md.contains(
+                "| MLP | Independent | `combat-independent-mlp` | 34.2 +- 1.3 | 35.00 +- 7.07 | \
+                 45.0 | 20.0 | 3.5 | 30.00 (s1), 40.00 (s2) | 2 |"
+            ),
+            "{md}"
+        );
+        // Other tables have no outcome columns.
+        let t1 = table("table1").unwrap();
+        let c1: Vec<CellSummary> = t1.cells.iter().map(|c| summary(&t1, &c.id, &[])).collect();
+        assert!(
+            render(&t1, &c1, &[]).contains("| column | model | preset | paper | ours | per seed |")
+        );
     }
 }

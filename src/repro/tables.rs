@@ -20,6 +20,8 @@ pub enum Metric {
     WinPct,
     /// Levers: (distinct - 1)/(m - 1), the code's Table 1 metric (docs/original-code.md §3.1).
     LeverScore,
+    /// bAbI: share of a task's test questions answered wrong, in percent (Tables 4-5).
+    BabiErrorPct,
 }
 
 impl Metric {
@@ -29,13 +31,14 @@ impl Metric {
             Metric::FailurePct => "failure",
             Metric::WinPct => "success",
             Metric::LeverScore => "score",
+            Metric::BabiErrorPct => "test_error",
         }
     }
 
     /// Factor from the report's fraction to the table's unit.
     pub fn scale(self) -> f64 {
         match self {
-            Metric::FailurePct | Metric::WinPct => 100.0,
+            Metric::FailurePct | Metric::WinPct | Metric::BabiErrorPct => 100.0,
             Metric::LeverScore => 1.0,
         }
     }
@@ -43,7 +46,7 @@ impl Metric {
     /// Decimals shown.
     pub fn decimals(self) -> usize {
         match self {
-            Metric::FailurePct | Metric::WinPct => 2,
+            Metric::FailurePct | Metric::WinPct | Metric::BabiErrorPct => 2,
             Metric::LeverScore => 4,
         }
     }
@@ -53,11 +56,26 @@ impl Metric {
             Metric::FailurePct => "failure rate (%)",
             Metric::WinPct => "win rate (%)",
             Metric::LeverScore => "score, (distinct levers - 1)/(m - 1)",
+            Metric::BabiErrorPct => "test error (%)",
         }
     }
 
     pub fn lower_is_better(self) -> bool {
-        matches!(self, Metric::FailurePct)
+        matches!(self, Metric::FailurePct | Metric::BabiErrorPct)
+    }
+
+    /// The task's own outcomes shown beside the metric, read from the report's `outcomes` (the
+    /// paper's Table 3 gives only the win rate; a draw and a loss are what the rest is).
+    /// Each is (key, label, factor from the report's mean per game to the label's unit).
+    pub fn outcomes(self) -> &'static [(&'static str, &'static str, f64)] {
+        match self {
+            Metric::WinPct => &[
+                ("draw", "draw %", 100.0),
+                ("loss", "loss %", 100.0),
+                ("enemy_health", "enemy hp left", 1.0),
+            ],
+            _ => &[],
+        }
     }
 }
 
@@ -175,13 +193,7 @@ pub fn table(id: &str) -> Result<Table, ReproError> {
         "table2" => Ok(table2()),
         "fig3-vision" => Ok(fig3_vision()),
         "table3" => Ok(table3()),
-        "table4" => Err(ReproError::NotYet {
-            table: id.to_string(),
-            why: "bAbI (Table 4) trains through its own session and data folder; train each \
-                  task's preset with `commnet train --preset babi-taskN-commnet --babi-dir DIR` \
-                  and print the table with `commnet eval RUN --and RUN...`"
-                .to_string(),
-        }),
+        "table4" => Ok(super::babi::table4()),
         _ => Err(ReproError::UnknownTable {
             table: id.to_string(),
             available: TABLE_IDS.join(", "),
@@ -467,6 +479,11 @@ mod tests {
             for c in &t.cells {
                 let cfg = presets::load(&c.preset).unwrap_or_else(|e| panic!("{}: {e}", c.id));
                 let text = cfg.paper_cell.unwrap_or_default();
+                // bAbI's per-task numbers are Table 5's; its presets state the 20-task mean
+                // (checked in `repro::babi`).
+                if t.metric == Metric::BabiErrorPct {
+                    continue;
+                }
                 if let Some(pp) = c.paper.filter(|pp| !pp.approximate) {
                     let want = match (t.metric, pp.std) {
                         (Metric::LeverScore, _) => format!("{:.2}", pp.mean),
@@ -505,11 +522,9 @@ mod tests {
     }
 
     #[test]
-    fn unknown_and_unfinished_tables_say_so() {
+    fn unknown_tables_and_cells_say_so() {
         let e = table("table9").unwrap_err().to_string();
         assert!(e.contains("table9") && e.contains("fig3-vision"), "{e}");
-        let e = table("table4").unwrap_err().to_string();
-        assert!(e.contains("not yet") && e.contains("babi"), "{e}");
         let e = table("table1")
             .unwrap()
             .cell("nope")

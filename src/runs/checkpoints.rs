@@ -129,6 +129,20 @@ impl RunDir {
         sync_dir(self.path())
     }
 
+    /// Removes `checkpoint.prev.bin` (kept only as a fallback while a run trains); true if
+    /// there was one.
+    pub fn remove_previous_checkpoint(&self) -> Result<bool> {
+        let p = self.file(CHECKPOINT_PREV_FILE);
+        match fs::remove_file(&p) {
+            Ok(()) => {
+                sync_dir(self.path())?;
+                Ok(true)
+            }
+            Err(e) if e.kind() == io::ErrorKind::NotFound => Ok(false),
+            Err(e) => Err(RunError::io(&p, e)),
+        }
+    }
+
     /// Whether there is a checkpoint to load (current or previous).
     pub fn has_checkpoint(&self) -> bool {
         self.file(CHECKPOINT_FILE).is_file() || self.file(CHECKPOINT_PREV_FILE).is_file()

@@ -469,6 +469,7 @@ impl BabiTrainer {
             return Err(BabiTrainError::Checkpoint("parameter count differs".into()));
         }
         let mut seen = 0;
+        let mut moments = 0;
         for (name, m) in tensors {
             let (kind, pname) = name
                 .split_once('/')
@@ -484,13 +485,22 @@ impl BabiTrainer {
             match kind {
                 "param" => *self.model.params.get_mut(id) = m,
                 "best" => *self.best.get_mut(id) = m,
-                "m" => self.m[id.0] = m,
-                "v" => self.v[id.0] = m,
+                "m" => {
+                    self.m[id.0] = m;
+                    moments += 1;
+                }
+                "v" => {
+                    self.v[id.0] = m;
+                    moments += 1;
+                }
                 _ => return Err(BabiTrainError::Checkpoint(format!("unknown tensor {name}"))),
             }
             seen += 1;
         }
-        if seen != 4 * self.model.params.len() {
+        // A finished record's checkpoint keeps no Adam moments (`reproduce` strips them): the
+        // current and best parameters are enough to test, and a finished run trains no further.
+        let n = self.model.params.len();
+        if seen != 4 * n && !(moments == 0 && seen == 2 * n) {
             return Err(BabiTrainError::Checkpoint("tensors missing".into()));
         }
         self.state = state;

@@ -618,7 +618,9 @@ impl Trainer {
             }
             *self.model.params.get_mut(id) = m;
         }
-        if !self.opt.load_state(opt_state, st.optimizer_steps) {
+        // A finished record's checkpoint keeps no optimiser state (`reproduce` strips it): its
+        // weights are restored to be evaluated or played, and a finished run trains no further.
+        if !opt_state.is_empty() && !self.opt.load_state(opt_state, st.optimizer_steps) {
             return Err(TrainError::Checkpoint(
                 "optimiser state does not match the parameters".into(),
             ));
