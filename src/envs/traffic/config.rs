@@ -2,8 +2,9 @@
 //!
 //! Defaults follow the authors' code and README commands, not the paper, where the two differ
 //! (original-code §7.9-§7.11). Every field may be left out of a JSON config; the missing
-//! ones take the defaults of the chosen `version`, so `{"version": "hard"}` is the code's
-//! hard task.
+//! ones take the defaults of the chosen `version` and `variant`, so `{"version": "hard"}` is
+//! the code's hard task and `{"version": "hard", "variant": "ic3net"}` IC3Net's hard junction
+//! (docs/ic3net-junction.md).
 
 use serde::{Deserialize, Deserializer, Serialize};
 use thiserror::Error;
@@ -19,6 +20,19 @@ pub enum TrafficVersion {
     Medium,
     /// 18x18, four junctions, 8 sources x 7 routes.
     Hard,
+}
+
+/// Whose junction: the CommNet paper's (the default) or IC3Net's, a second benchmark with its
+/// own observation, charges, arrivals and episode length on the same maps
+/// (docs/ic3net-junction.md; the differences are listed in decisions §9).
+#[derive(Serialize, Deserialize, Clone, Copy, Debug, PartialEq, Eq, Hash, Default)]
+#[serde(rename_all = "lowercase")]
+pub enum TrafficVariant {
+    /// The CommNet paper's junction, as its authors' code runs it (original-code §3.2, §3.3).
+    #[default]
+    CommNet,
+    /// IC3Net's junction (Singh et al., ICLR 2019), as its released code runs it.
+    Ic3Net,
 }
 
 /// A curriculum range, the code's `{current_min, current_max, min, max, increment}` range
@@ -128,6 +142,9 @@ pub enum RemovalOrder {
 pub struct TrafficConfig {
     /// The map.
     pub version: TrafficVersion,
+    /// Whose rules: see [`TrafficVariant`]. Saved configurations without it read as the
+    /// CommNet paper's junction.
+    pub variant: TrafficVariant,
     /// Car slots J = N_max (`--nagents`): 5 easy, 10 medium, 20 hard (original-code §3.3). At most 10
     /// for easy and medium and 20 for hard, the `agent{n}` words the vocabulary holds.
     pub n_max: usize,
@@ -138,7 +155,9 @@ pub struct TrafficConfig {
     pub vision: usize,
     /// Arrival probability per source and step: medium 0.05 -> 0.20, easy 0.1 -> 0.3, hard
     /// 0.025 -> 0.10 (the code's range, not the paper's 0.02 -> 0.05; original-code §7.10), all in
-    /// steps of 0.01.
+    /// steps of 0.01. IC3Net's junction: easy 0.1 -> 0.3, medium 0.05 throughout, hard
+    /// 0.02 -> 0.05, reached by IC3Net's own rule (`start` must equal `min`; see
+    /// [`super::ic3net::arrival_rate`]).
     pub p_arrive: CurriculumRange,
     /// Cap on simultaneously active cars (the code's `max_agents`, the paper's N_total) when it
     /// has its own curriculum: easy 3 -> n_max in steps of 1. `None` (medium, hard) means the
@@ -178,10 +197,44 @@ impl TrafficConfig {
         }
     }
 
+    /// The defaults of a version of a variant: IC3Net's README commands for its junction
+    /// (docs/ic3net-junction.md).
+    pub fn for_variant(version: TrafficVersion, variant: TrafficVariant) -> TrafficConfig {
+        match variant {
+            TrafficVariant::CommNet => TrafficConfig::for_version(version),
+            TrafficVariant::Ic3Net => TrafficConfig::ic3net(version),
+        }
+    }
+
+    /// IC3Net's junction: 5 / 10 / 20 cars, 20 / 40 / 80 steps, vision 0 (its README sets
+    /// `--vision 0` for easy and changes it for no other version), arrivals 0.1 -> 0.3 (easy),
+    /// 0.05 (medium: the README's `add_rate_max` of 0.02 lies below its minimum, which the code
+    /// takes as no curriculum) and 0.02 -> 0.05 (hard).
+    pub fn ic3net(version: TrafficVersion) -> TrafficConfig {
+        let (n_max, max_steps, (min, max)) = match version {
+            TrafficVersion::Easy => (5, 20, (0.1, 0.3)),
+            TrafficVersion::Medium => (10, 40, (0.05, 0.05)),
+            TrafficVersion::Hard => (20, 80, (0.02, 0.05)),
+        };
+        TrafficConfig {
+            version,
+            variant: TrafficVariant::Ic3Net,
+            n_max,
+            max_steps,
+            vision: 0,
+            p_arrive: CurriculumRange::new(min, max, 0.01),
+            n_total: None,
+            discrete_comm_words: 0,
+            reuse_reward: ReuseReward::default(),
+            removal_order: RemovalOrder::default(),
+        }
+    }
+
     /// Easy: 5 slots, 20 steps, vision 0, p_arrive 0.1 -> 0.3, N_total 3 -> 5.
     pub fn easy() -> TrafficConfig {
         TrafficConfig {
             version: TrafficVersion::Easy,
+            variant: TrafficVariant::CommNet,
             n_max: 5,
             max_steps: 20,
             vision: 0,
@@ -197,6 +250,7 @@ impl TrafficConfig {
     pub fn medium() -> TrafficConfig {
         TrafficConfig {
             version: TrafficVersion::Medium,
+            variant: TrafficVariant::CommNet,
             n_max: 10,
             max_steps: 40,
             vision: 1,
@@ -212,6 +266,7 @@ impl TrafficConfig {
     pub fn hard() -> TrafficConfig {
         TrafficConfig {
             version: TrafficVersion::Hard,
+            variant: TrafficVariant::CommNet,
             n_max: 20,
             max_steps: 40,
             vision: 1,
@@ -240,6 +295,9 @@ impl TrafficConfig {
 
     /// Check every field; the error names the first bad one.
     pub fn validate(&self) -> Result<(), TrafficConfigError> {
+        if self.variant == TrafficVariant::Ic3Net {
+            return self.validate_ic3net();
+        }
         let max_slots = Self::max_slots(self.version);
         if self.n_max == 0 {
             return Err(invalid("n_max", "must be at least 1"));
@@ -278,6 +336,80 @@ impl TrafficConfig {
         Ok(())
     }
 }
+
+impl TrafficConfig {
+    /// IC3Net's junction: no slot words (any number of cars up to [`IC3NET_MAX_CARS`]), none of
+    /// the CommNet junction's own options, and arrivals by IC3Net's rule.
+    fn validate_ic3net(&self) -> Result<(), TrafficConfigError> {
+        if self.n_max == 0 || self.n_max > IC3NET_MAX_CARS {
+            return Err(invalid(
+                "n_max",
+                format!("is {}; must lie in 1..={IC3NET_MAX_CARS}", self.n_max),
+            ));
+        }
+        if self.max_steps == 0 {
+            return Err(invalid("max_steps", "must be at least 1"));
+        }
+        // IC3Net requires `dim >= 4 + vision` on the easy (dim 6) and medium (dim 14) maps.
+        let widest = match self.version {
+            TrafficVersion::Easy => 2,
+            TrafficVersion::Medium => 10,
+            TrafficVersion::Hard => 18,
+        };
+        if self.vision > widest {
+            return Err(invalid(
+                "vision",
+                format!(
+                    "is {}; IC3Net's {:?} map takes at most {widest}",
+                    self.vision, self.version
+                ),
+            ));
+        }
+        let p = &self.p_arrive;
+        for (name, v) in [("p_arrive.min", p.min), ("p_arrive.max", p.max)] {
+            if !(0.0..=1.0).contains(&v) {
+                return Err(invalid(name, format!("is {v}; must lie in [0, 1]")));
+            }
+        }
+        if p.start != p.min {
+            return Err(invalid(
+                "p_arrive.start",
+                format!(
+                    "is {} but IC3Net's curriculum starts at its minimum {}",
+                    p.start, p.min
+                ),
+            ));
+        }
+        if !(p.increment.is_finite() && p.increment > 0.0) {
+            return Err(invalid(
+                "p_arrive.increment",
+                format!("is {}; must be positive", p.increment),
+            ));
+        }
+        let not_here = |field, what: &str| {
+            Err(invalid(
+                field,
+                format!("{what}; IC3Net's junction has no such option"),
+            ))
+        };
+        if self.n_total.is_some() {
+            return not_here("n_total", "must be null");
+        }
+        if self.discrete_comm_words != 0 {
+            return not_here("discrete_comm_words", "must be 0");
+        }
+        if self.reuse_reward != ReuseReward::default() {
+            return not_here("reuse_reward", "must be the default");
+        }
+        if self.removal_order != RemovalOrder::default() {
+            return not_here("removal_order", "must be the default");
+        }
+        Ok(())
+    }
+}
+
+/// Most cars IC3Net's junction takes (its cell counts are bytes).
+pub const IC3NET_MAX_CARS: usize = 100;
 
 fn check_p_range(r: &CurriculumRange) -> Result<(), TrafficConfigError> {
     let fields = [
@@ -341,6 +473,8 @@ impl Default for TrafficConfig {
 struct RawTrafficConfig {
     #[serde(default)]
     version: TrafficVersion,
+    #[serde(default)]
+    variant: TrafficVariant,
     n_max: Option<usize>,
     max_steps: Option<usize>,
     vision: Option<usize>,
@@ -366,10 +500,10 @@ impl TryFrom<RawTrafficConfig> for TrafficConfig {
     type Error = TrafficConfigError;
 
     fn try_from(raw: RawTrafficConfig) -> Result<TrafficConfig, TrafficConfigError> {
-        let mut c = TrafficConfig::for_version(raw.version);
+        let mut c = TrafficConfig::for_variant(raw.version, raw.variant);
         if let Some(n) = raw.n_max {
             c.n_max = n;
-            if c.version == TrafficVersion::Easy {
+            if c.version == TrafficVersion::Easy && c.variant == TrafficVariant::CommNet {
                 c.n_total = Some(TrafficConfig::easy_n_total(n));
             }
         }

@@ -7,11 +7,17 @@
 //! route's last cell, freeing the slot. Collisions (two cars in one cell) cost reward but do not
 //! change the traffic. Where the paper and the code disagree, the code is the default and the
 //! paper an option ([`ReuseReward`], [`RemovalOrder`]) or a documented non-default setting.
+//!
+//! [`TrafficVariant::Ic3Net`] runs IC3Net's junction on the same maps instead ([`ic3net`]):
+//! the same environment, slots and drawing, with IC3Net's step, charges and observation.
 
 pub mod config;
+pub mod ic3net;
 pub mod layout;
 pub mod vocab;
 
+#[cfg(test)]
+mod ic3net_tests;
 #[cfg(test)]
 mod tests;
 
@@ -25,7 +31,8 @@ use super::render::{CellStyle, GridCell, MapGeometry, Scene, TextGrid};
 use super::{Env, EnvSpec, EnvView};
 
 pub use config::{
-    CurriculumRange, RemovalOrder, ReuseReward, TrafficConfig, TrafficConfigError, TrafficVersion,
+    CurriculumRange, RemovalOrder, ReuseReward, TrafficConfig, TrafficConfigError, TrafficVariant,
+    TrafficVersion,
 };
 pub use layout::{Cell, Heading, Layout, Source};
 pub use vocab::Vocab;
@@ -69,6 +76,8 @@ struct Static {
     road: Vec<bool>,
     block: Vec<bool>,
     source_cell: Vec<bool>,
+    /// IC3Net's cell classes, for its variant only.
+    ic3net: Option<ic3net::CellClasses>,
 }
 
 /// The state of one slot. Fields of an inactive slot describe its last car.
@@ -88,6 +97,9 @@ struct SlotState {
     collisions: f64,
     passed: bool,
     spawned: bool,
+    /// IC3Net's junction: whether the slot's last action was brake. Kept when a new car takes
+    /// the slot, as IC3Net's `car_last_act` is; cleared by `reset`.
+    last_brake: bool,
 }
 
 /// A live car, for the UI and the recorder.
@@ -105,7 +117,8 @@ pub struct CarInfo {
     pub age: u32,
     /// Whether the car braked on the last step.
     pub braked: bool,
-    /// Collisions charged to the car on the last step (0.5 when it shared its cell).
+    /// Collisions charged to the car on the last step (0.5 when it shared its cell; 1 crash on
+    /// IC3Net's junction).
     pub collisions: f64,
     /// Whether the car arrived at the end of the last step.
     pub spawned: bool,
@@ -118,7 +131,9 @@ pub struct SlotStep {
     pub was_active: bool,
     /// Whether that car braked.
     pub braked: bool,
-    /// Collisions charged to that car (0.5 per step while sharing a cell).
+    /// Collisions charged to that car (0.5 per step while sharing a cell). On IC3Net's
+    /// junction: crashes (1 per step while sharing a cell) charged to the slot's car at the end
+    /// of the step, a car that arrived in it included.
     pub collisions: f64,
     /// Whether that car reached its destination and left.
     pub passed: bool,
@@ -207,13 +222,23 @@ impl TrafficJunction {
     /// `reset(0)`; call [`Env::reset`] before each episode.
     pub fn new(config: TrafficConfig) -> Result<TrafficJunction, TrafficConfigError> {
         config.validate()?;
-        let layout = Layout::for_version(config.version);
+        let ic3 = config.variant == TrafficVariant::Ic3Net;
+        let layout = if ic3 {
+            ic3net::layout(config.version)
+        } else {
+            Layout::for_version(config.version)
+        };
         let vocab = Vocab::traffic(config.version, config.discrete_comm_words);
         let words = WordIds::new(&vocab, &layout, &config)?;
+        let classes = ic3.then(|| ic3net::CellClasses::new(config.version, &layout));
         let side = 2 * config.vision + 1;
+        let input_dim = match &classes {
+            Some(c) => ic3net::input_dim(layout.routes.len(), config.vision, c),
+            None => side * side * vocab.len(),
+        };
         let spec = EnvSpec {
             n_slots: config.n_max,
-            input_dim: side * side * vocab.len(),
+            input_dim,
             action_heads: vec![2],
             max_steps: config.max_steps,
         };
@@ -223,7 +248,12 @@ impl TrafficJunction {
         for s in &layout.sources {
             source_cell[layout.cell_index(s.cell)] = true;
         }
-        let p_arrive = config.p_arrive.initial().clamp(0.0, 1.0);
+        let p_arrive = if ic3 {
+            ic3net::arrival_rate(&config.p_arrive, 0.0)
+        } else {
+            config.p_arrive.initial()
+        }
+        .clamp(0.0, 1.0);
         let max_agents = match &config.n_total {
             Some(r) => (r.initial().max(0.0) as usize).min(config.n_max),
             None => config.n_max,
@@ -239,6 +269,7 @@ impl TrafficJunction {
                 road,
                 block,
                 source_cell,
+                ic3net: classes,
             }),
             spec,
             p_arrive,
@@ -264,7 +295,8 @@ impl TrafficJunction {
         &self.stat.layout
     }
 
-    /// The observation vocabulary; index `((wy * (2v+1) + wx) * vocab.len() + word)`.
+    /// The observation vocabulary; index `((wy * (2v+1) + wx) * vocab.len() + word)` (not used
+    /// by IC3Net's junction, whose layout is [`ic3net::input_dim`]'s).
     pub fn vocab(&self) -> &Vocab {
         &self.stat.vocab
     }
@@ -335,7 +367,13 @@ impl TrafficJunction {
             cell: self.cell_of(s),
             age: s.age,
             braked: s.braked && !s.spawned,
-            collisions: if s.spawned { 0.0 } else { s.collisions },
+            // On IC3Net's junction the charge is the present car's (it may arrive on an
+            // occupied source); on the paper's a refilled slot's charge was the leaving car's.
+            collisions: if s.spawned && self.stat.ic3net.is_none() {
+                0.0
+            } else {
+                s.collisions
+            },
             spawned: s.spawned,
         })
     }
@@ -657,6 +695,9 @@ impl Env for TrafficJunction {
     /// with (wy, wx) the window row and column; each index appears once (the code's OR), and
     /// the appended indices are sorted.
     fn observe(&self, slot: usize, out: &mut Vec<u32>) {
+        if self.stat.ic3net.is_some() {
+            return self.observe_ic3net(slot, out);
+        }
         let Some(me) = self.slots.get(slot) else {
             return;
         };
@@ -740,6 +781,10 @@ impl Env for TrafficJunction {
     /// [`ReuseReward`] for a slot refilled in the same step). Returns true once `max_steps`
     /// steps are done; there is no early end.
     ///
+    /// IC3Net's junction steps by its own rules instead (`step_ic3net` in [`ic3net`]): its
+    /// rewards go to the cars on the map at the end of the step, so a car arriving on an
+    /// occupied source is charged in the slot it arrived in.
+    ///
     /// Panics if `actions` or `rewards` is not `n_slots` long.
     fn step(&mut self, actions: &[usize], rewards: &mut [f32]) -> bool {
         let n = self.slots.len();
@@ -753,6 +798,10 @@ impl Env for TrafficJunction {
             s.spawned = false;
         }
         self.stats.active_slot_steps += self.order.len();
+        if self.stat.ic3net.is_some() {
+            self.step_ic3net(actions, rewards);
+            return self.stats.steps >= self.stat.config.max_steps;
+        }
 
         // 1. Actions.
         for (slot, &a) in actions.iter().enumerate() {
@@ -823,9 +872,14 @@ impl Env for TrafficJunction {
     }
 
     /// p_arrive (and N_total in easy) at hardness `h`, rounded as the code does (original-code §5.6);
-    /// call it between episodes, as the code does at the start of each epoch.
+    /// call it between episodes, as the code does at the start of each epoch. IC3Net's junction
+    /// follows its own curriculum, [`ic3net::arrival_rate`].
     fn set_curriculum(&mut self, h: f64) {
         let c = &self.stat.config;
+        if c.variant == TrafficVariant::Ic3Net {
+            self.p_arrive = ic3net::arrival_rate(&c.p_arrive, h).clamp(0.0, 1.0);
+            return;
+        }
         self.p_arrive = c.p_arrive.at_hardness(h).clamp(0.0, 1.0);
         if let Some(r) = &c.n_total {
             self.max_agents = (r.at_hardness(h).max(0.0) as usize).min(c.n_max);
