@@ -47,7 +47,8 @@ pub trait Env: Send {
     fn position(&self, slot: usize) -> Option<(i32, i32)>;
     /// Apply one action per (slot, head), laid out slot-major: `actions[slot * n_heads + head]`.
     /// Actions of inactive slots are ignored. Writes each slot's reward for this step into
-    /// `rewards` (zero for slots inactive at the start of the step) and returns `true` once the
+    /// `rewards` (zero for slots inactive at the start of the step, except a charge on arrival
+    /// where a task has one: IC3Net's junction, decisions §9) and returns `true` once the
     /// episode is over.
     fn step(&mut self, actions: &[usize], rewards: &mut [f32]) -> bool;
     /// Rewards given once at the end of the episode (combat); zero by default.
