@@ -10,6 +10,7 @@ pub mod pca;
 pub mod plots;
 pub mod record;
 pub mod run;
+pub mod story;
 pub mod study;
 pub mod summary;
 

@@ -91,6 +91,21 @@ impl Batch {
         data: &BabiData,
         questions: impl IntoIterator<Item = &'a EncodedQuestion>,
     ) {
+        self.clear(data);
+        for (b, q) in questions.into_iter().enumerate() {
+            self.push(data, b, q, &[]);
+        }
+    }
+
+    /// Fill with the one question `q`, without the agents `hidden` marks (indexed as
+    /// [`EncodedQuestion::agents`]): a hidden agent is absent as padding is, neither heard nor
+    /// summed into the answer, and the others keep their time words.
+    pub fn fill_masked(&mut self, data: &BabiData, q: &EncodedQuestion, hidden: &[bool]) {
+        self.clear(data);
+        self.push(data, 0, q, hidden);
+    }
+
+    fn clear(&mut self, data: &BabiData) {
         let v = data.vocab.len();
         let w = data.max_words;
         self.sentences.clear(v, w);
@@ -99,27 +114,33 @@ impl Batch {
         self.row_question.clear();
         self.answers.clear();
         self.tasks.clear();
-        for (b, q) in questions.into_iter().enumerate() {
-            let agents = q.agents(data.max_sentences);
-            let n = agents.len();
-            let first = self.row_question.len();
-            for (i, k) in agents.enumerate() {
-                for (pos, &word) in data.sentence(q.story, k).iter().enumerate() {
-                    self.sentences.push_word(pos, word);
-                }
-                if data.time_words {
-                    self.sentences.push_word(w - 1, data.vocab.time_word(n - i));
-                }
-                self.sentences.end_bag();
-                self.row_question.push(b as u32);
+    }
+
+    /// Question `q` as question `b` of the batch, its agents but the `hidden` ones.
+    fn push(&mut self, data: &BabiData, b: usize, q: &EncodedQuestion, hidden: &[bool]) {
+        let w = data.max_words;
+        let agents = q.agents(data.max_sentences);
+        let n = agents.len();
+        let first = self.row_question.len();
+        for (i, k) in agents.enumerate() {
+            if hidden.get(i).copied().unwrap_or(false) {
+                continue;
             }
-            self.groups.push(first..first + n);
-            for (pos, &word) in q.words.iter().enumerate() {
-                self.questions.push_word(pos, word);
+            for (pos, &word) in data.sentence(q.story, k).iter().enumerate() {
+                self.sentences.push_word(pos, word);
             }
-            self.questions.end_bag();
-            self.answers.push(q.answer);
-            self.tasks.push(q.task as u32);
+            if data.time_words {
+                self.sentences.push_word(w - 1, data.vocab.time_word(n - i));
+            }
+            self.sentences.end_bag();
+            self.row_question.push(b as u32);
         }
+        self.groups.push(first..self.row_question.len());
+        for (pos, &word) in q.words.iter().enumerate() {
+            self.questions.push_word(pos, word);
+        }
+        self.questions.end_bag();
+        self.answers.push(q.answer);
+        self.tasks.push(q.task as u32);
     }
 }

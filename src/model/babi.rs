@@ -101,6 +101,17 @@ pub fn position_encoding(d: usize, w: usize) -> Mat {
 pub struct BabiScratch {
     graph: CommGraph,
     cols: Vec<f32>,
+    /// The agents' states h^0 .. h^K of the last pass (d x agents each), for [`BabiModel::trace`].
+    states: Vec<Var>,
+}
+
+/// One question's pass, owned: what the workbench's story view draws.
+#[derive(Clone, Debug, PartialEq)]
+pub struct QuestionTrace {
+    /// h^0 .. h^K, each d x n (column j: agent j of the batch's only question).
+    pub states: Vec<Mat>,
+    /// Log-probabilities over the vocabulary.
+    pub log_probs: Vec<f32>,
 }
 
 /// A forward pass's outputs.
@@ -207,6 +218,7 @@ impl BabiModel {
         let p = |g: &mut Graph, id: ParamId| g.param(id);
         let mut h;
         let mut first = 0;
+        scratch.states.clear();
         match self.enc {
             Some((ew, eb)) => {
                 // Code: h^0 = ReLU(E ReLU(r_q(q) + r_s(s_j)) + b).
@@ -217,10 +229,12 @@ impl BabiModel {
                 let (ew, eb) = (p(g, ew), p(g, eb));
                 let e = g.linear(x, ew, Some(eb));
                 h = g.relu(e);
+                scratch.states.push(h);
             }
             None => {
                 // Paper: h^0 = r_s(s_j), c^0 = r_q(q); the first hop hears the question.
                 h = g.embed_bag(ps, None, &s.offsets, &s.idx);
+                scratch.states.push(h);
                 let hop = &self.hops[0];
                 let (cw, cb) = hop.c.expect("the broadcast question has a C^0");
                 let (cw, cb) = (p(g, cw), p(g, cb));
@@ -231,6 +245,7 @@ impl BabiModel {
                 let hw = p(g, hop.h.0);
                 let pre = g.linear_acc(h, hw, None, base);
                 h = self.hop_out(g, pre, hop);
+                scratch.states.push(h);
                 first = 1;
             }
         }
@@ -247,6 +262,7 @@ impl BabiModel {
                 _ => g.linear_acc_into(h, hw, None, base),
             };
             h = self.hop_out(g, pre, hop);
+            scratch.states.push(h);
         }
         // sum_j h^K_j per question: h M with M the n x B membership matrix.
         scratch.cols.clear();
@@ -265,6 +281,25 @@ impl BabiModel {
         let total = g.sum(picked);
         let loss = g.scale(total, -1.0);
         BabiOutput { loss, log_probs }
+    }
+
+    /// The forward pass of a batch of one question, its states and answer distribution owned
+    /// (the same pass as training's: [`BabiModel::forward`] on a fresh tape).
+    pub fn trace(&self, batch: &Batch) -> QuestionTrace {
+        assert_eq!(batch.n_questions(), 1, "a trace is of one question");
+        let mut tape = crate::nn::Tape::new();
+        let mut scratch = BabiScratch::default();
+        let mut g = tape.graph(&self.params);
+        let out = self.forward(&mut g, batch, &mut scratch);
+        QuestionTrace {
+            states: scratch.states.iter().map(|&v| g.value(v).clone()).collect(),
+            log_probs: g.value(out.log_probs).as_slice().to_vec(),
+        }
+    }
+
+    /// The decoder `D` (V x d) and its bias `b_D` (V x 1): `y = Softmax(D sum_j h^K_j + b_D)`.
+    pub fn decoder(&self) -> (&Mat, &Mat) {
+        (self.params.get(self.dec.0), self.params.get(self.dec.1))
     }
 
     /// `r_s(s_j) + b_H` (or just `b_H` without the skip term): a fresh node per hop, read
