@@ -580,7 +580,7 @@ fn at_80x24_the_clock_fits_and_the_help_scrolls_to_its_end() {
     key(&mut app, KeyCode::Char('?'));
     let last = "two-car probe";
     assert!(!screen(&app, 80, 24).contains(last));
-    for _ in 0..40 {
+    for _ in 0..60 {
         key(&mut app, KeyCode::Char('j'));
     }
     assert!(app.help, "scrolling keeps the help open");

@@ -356,7 +356,10 @@ pub fn tui(dir: &Path, a: &TuiArgs) -> Result<()> {
     if let Some(seed) = a.seed {
         cfg.seed = seed;
     }
-    let cfg = cfg.with_overrides(&a.sets)?;
+    let mut cfg = cfg.with_overrides(&a.sets)?;
+    if let (Some(d), TaskConfig::Babi(b)) = (&a.babi_dir, &mut cfg.task) {
+        b.data.dir = Some(d.clone());
+    }
     if let Some(run) = &a.run {
         // Fail early, before the terminal switches screens, if the run cannot be found.
         commnet::runs::RunDir::resolve(dir, run)

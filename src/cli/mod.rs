@@ -152,6 +152,10 @@ pub struct TuiArgs {
     pub seed: Option<u64>,
     #[arg(long)]
     pub threads: Option<usize>,
+    /// bAbI preset: the data folder of its Story view (else `COMMNET_BABI_DIR`; a saved run
+    /// reads the folder it was trained on).
+    #[arg(long, value_name = "DIR")]
+    pub babi_dir: Option<std::path::PathBuf>,
 }
 
 #[derive(clap::Args, Debug)]

@@ -6,6 +6,7 @@ use super::browse::RunSort;
 pub use super::eta::Eta;
 use super::mouse::Hits;
 use super::player::Player;
+use super::story_view::{BabiSummary, StoryView};
 use super::theme::Theme;
 use super::worker::{Control, Snapshot, Source, Worker, WorkerState};
 use crate::analysis::record::Recording;
@@ -24,6 +25,8 @@ pub enum Tab {
     Episode,
     Runs,
     Analysis,
+    /// A bAbI run's test stories (shown as a tab once a bAbI run is open).
+    Story,
 }
 
 impl Tab {
@@ -34,6 +37,7 @@ impl Tab {
             Tab::Episode => "2 Episode",
             Tab::Runs => "3 Runs",
             Tab::Analysis => "4 Analysis",
+            Tab::Story => "5 Story",
         }
     }
 }
@@ -45,6 +49,8 @@ pub struct RunRow {
     pub metrics: Vec<EpochMetrics>,
     /// Whether `commnet analyze` saved an analysis for it.
     pub has_analysis: bool,
+    /// A bAbI run's record (its metrics are not [`EpochMetrics`]).
+    pub babi: Option<BabiSummary>,
 }
 
 /// Animation steps the last frame of a live episode stays on screen.
@@ -108,6 +114,8 @@ pub struct App {
     message_seen: (Option<String>, u64),
     /// The newest unfinished saved run, offered for resuming on the READY screen.
     pub resume_offer: Option<String>,
+    /// The open bAbI run (or preset) of the Story view.
+    pub story: Option<StoryView>,
 }
 
 /// Ticks (of ~100 ms) a status message stays.
@@ -173,8 +181,26 @@ impl App {
             smoothing: 0.0,
             message_seen: (None, 0),
             resume_offer: None,
+            story: None,
         };
         app.refresh_runs();
+        // bAbI is trained from the command line: the workbench shows its stories and curves.
+        let babi_run = open
+            .as_deref()
+            .is_some_and(|r| crate::session::babi::is_babi_run(&app.dir, r));
+        if babi_run || (open.is_none() && matches!(cfg.task, crate::train::TaskConfig::Babi(_))) {
+            match open {
+                Some(run) => app.open_story(&run),
+                None => match StoryView::untrained(&cfg) {
+                    Ok(v) => {
+                        app.story = Some(v);
+                        app.tab = Tab::Story;
+                    }
+                    Err(e) => app.message = Some(format!("cannot build {}: {e}", cfg.name)),
+                },
+            }
+            return app;
+        }
         match open {
             Some(run) => {
                 app.open_run(&run);
@@ -316,6 +342,7 @@ impl App {
                     .fold(None, |a: Option<f64>, b| Some(a.map_or(b, |a| a.max(b))));
                 RunRow {
                     has_analysis: crate::analysis::analysis_path(&listing.path).is_file(),
+                    babi: BabiSummary::read(&listing.path),
                     listing,
                     best,
                     metrics,
@@ -344,6 +371,9 @@ impl App {
     }
 
     fn open_run(&mut self, run: &str) {
+        if crate::session::babi::is_babi_run(&self.dir, run) {
+            return self.open_story(run);
+        }
         match Session::open(&self.dir, run, 1) {
             Ok(s) => {
                 let src = format!("{} @ epoch {}", s.run.id(), s.trainer.epoch);
@@ -357,6 +387,40 @@ impl App {
         }
     }
 
+    /// Open a saved bAbI run in the Story view. A new run waiting to start is dropped, so the
+    /// Train view shows the bAbI run's curves; a training in progress is kept (and shown).
+    fn open_story(&mut self, run: &str) {
+        match StoryView::open(&self.dir, run) {
+            Ok(v) => {
+                if matches!(
+                    self.worker_state(),
+                    None | Some(WorkerState::Ready) | Some(WorkerState::Failed(_))
+                ) && let Some(w) = self.worker.take()
+                {
+                    w.shutdown();
+                    self.snapshot = None;
+                    self.live = None;
+                    self.player = None;
+                }
+                self.message = Some(format!(
+                    "opened {run}: ←/→ question, ↑/↓ sentence, space hides it"
+                ));
+                self.story = Some(v);
+                self.tab = Tab::Story;
+            }
+            Err(e) => self.message = Some(format!("cannot open {run}: {e}")),
+        }
+    }
+
+    /// The tabs on show: the Story view's once a bAbI run is open.
+    pub fn tabs(&self) -> Vec<Tab> {
+        let mut t = Tab::ALL.to_vec();
+        if self.story.is_some() {
+            t.push(Tab::Story);
+        }
+        t
+    }
+
     /// Switch views: the Runs view re-reads the runs folder, the Episode view catches up with
     /// the run being trained, the Analysis view opens the first saved analysis if none is.
     pub fn set_tab(&mut self, t: Tab) {
@@ -364,7 +428,11 @@ impl App {
             Tab::Runs => self.refresh_runs(),
             Tab::Episode => self.follow_training(),
             Tab::Analysis => return self.show_analysis(),
-            Tab::Train => {}
+            Tab::Story if self.story.is_none() => {
+                self.message = Some("no bAbI run open: open one from the Runs view (3)".into());
+                return;
+            }
+            Tab::Train | Tab::Story => {}
         }
         self.tab = t;
     }
@@ -444,19 +512,22 @@ impl App {
             KeyCode::Char('2') => self.set_tab(Tab::Episode),
             KeyCode::Char('3') => self.set_tab(Tab::Runs),
             KeyCode::Char('4') => self.set_tab(Tab::Analysis),
+            KeyCode::Char('5') => self.set_tab(Tab::Story),
             KeyCode::Char('T') => {
                 self.theme = self.theme.next();
                 self.message = Some(format!("colours for a {} terminal", self.theme.name()));
             }
             KeyCode::Tab => {
-                let i = Tab::ALL.iter().position(|&t| t == self.tab).unwrap_or(0);
-                self.set_tab(Tab::ALL[(i + 1) % Tab::ALL.len()]);
+                let tabs = self.tabs();
+                let i = tabs.iter().position(|&t| t == self.tab).unwrap_or(0);
+                self.set_tab(tabs[(i + 1) % tabs.len()]);
             }
             _ => match self.tab {
                 Tab::Train => self.train_key(k),
                 Tab::Episode => self.episode_key(k),
                 Tab::Runs => self.runs_key(k),
                 Tab::Analysis => self.analysis_key(k),
+                Tab::Story => self.story_key(k),
             },
         }
     }
@@ -477,7 +548,17 @@ impl App {
         {
             return self.resume(&id);
         }
-        let Some(w) = &self.worker else { return };
+        let Some(w) = &self.worker else {
+            if let Some(v) = &self.story
+                && matches!(k.code, KeyCode::Char('t') | KeyCode::Char(' '))
+            {
+                self.message = Some(format!(
+                    "bAbI trains from the command line: commnet train --preset {} --babi-dir DIR",
+                    v.preset_hint()
+                ));
+            }
+            return;
+        };
         let state = self.snapshot.as_ref().map(|s| s.state.clone());
         match k.code {
             KeyCode::Char('t') | KeyCode::Enter | KeyCode::Char(' ') | KeyCode::Char('p') => {
@@ -617,7 +698,13 @@ impl App {
             KeyCode::Char('r') => {
                 if let Some(r) = self.runs.get(self.run_sel) {
                     let id = r.listing.id.clone();
-                    self.resume(&id);
+                    if r.babi.is_some() {
+                        self.message = Some(format!(
+                            "bAbI trains from the command line: commnet train --resume {id}"
+                        ));
+                    } else {
+                        self.resume(&id);
+                    }
                 }
             }
             KeyCode::Char(' ') => {

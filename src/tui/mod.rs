@@ -8,6 +8,7 @@ pub mod browse;
 pub mod eta;
 pub mod mouse;
 pub mod player;
+pub mod story_view;
 pub mod theme;
 pub mod ui;
 pub mod worker;

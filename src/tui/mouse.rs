@@ -64,6 +64,13 @@ impl App {
                     p.selected = i;
                 }
             }
+            Tab::Story => {
+                if let Some(v) = &mut self.story
+                    && i < v.trace.agents.len()
+                {
+                    v.selected = i;
+                }
+            }
             _ => {}
         }
     }

@@ -107,6 +107,23 @@ fn lines() -> Vec<Line<'static>> {
         Line::raw("  a             open the run's saved analysis (commnet analyze RUN makes one)"),
         Line::raw("  /             filter by run, task or model (Enter keeps, Esc clears)"),
         Line::raw("  o / O         sort by the next column / reverse the order (▲▼ in the header)"),
+        Line::raw("                a bAbI run: Enter opens the Story view; best is its error in %"),
+        Line::raw(""),
+        Line::styled(
+            "  5 Story (a bAbI run: one agent per sentence; Train shows its curves)",
+            theme::TAB_ACTIVE,
+        ),
+        Line::raw(
+            "  ← / →         previous / next test question   Home / End, PgUp / PgDn  jump",
+        ),
+        Line::raw("  ↑ / ↓, wheel  select a sentence                 n / N  next / previous story"),
+        Line::raw(
+            "  space, Enter  take the wheel: hide the sentence (or show it again), answer re-computed",
+        ),
+        Line::raw("  x             show every sentence again         w  next question answered wrongly"),
+    ]);
+    out.extend(super::story::legend("K"));
+    out.extend(vec![
         Line::raw(""),
         Line::styled("  Analysis", theme::TAB_ACTIVE),
         Line::raw(

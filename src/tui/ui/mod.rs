@@ -7,6 +7,8 @@ pub mod grid;
 mod help;
 mod legend;
 mod runs;
+mod story;
+mod story_train;
 mod train;
 
 use super::app::{App, Tab};
@@ -44,13 +46,15 @@ pub fn render(app: &App, f: &mut Frame) {
         Constraint::Length(1),
     ])
     .areas(area);
-    let titles: Vec<Line> = Tab::ALL.iter().map(|t| Line::raw(t.title())).collect();
-    let sel = Tab::ALL.iter().position(|&t| t == app.tab).unwrap_or(0);
+    let tabs = app.tabs();
+    let titles: Vec<Line> = tabs.iter().map(|t| Line::raw(t.title())).collect();
+    let sel = tabs.iter().position(|&t| t == app.tab).unwrap_or(0);
+    let tabs_w = titles.iter().map(|l| l.width() as u16 + 3).sum::<u16>();
     let [tabs_area, title_area] =
-        Layout::horizontal([Constraint::Length(46), Constraint::Min(10)]).areas(top);
+        Layout::horizontal([Constraint::Length(tabs_w.max(46)), Constraint::Min(10)]).areas(top);
     // Where each tab is drawn (" title " and a divider), for clicks.
     let mut x = tabs_area.x;
-    for (t, l) in Tab::ALL.iter().zip(&titles) {
+    for (t, l) in tabs.iter().zip(&titles) {
         let w = l.width() as u16 + 2;
         app.hits
             .borrow_mut()
@@ -74,6 +78,7 @@ pub fn render(app: &App, f: &mut Frame) {
         Tab::Episode => episode::render(app, f, body),
         Tab::Runs => runs::render(app, f, body),
         Tab::Analysis => analysis::render(app, f, body),
+        Tab::Story => story::render(app, f, body),
     }
     let msg = app.message.clone().unwrap_or_default();
     f.render_widget(
@@ -91,6 +96,14 @@ pub fn render(app: &App, f: &mut Frame) {
 
 fn key_bar(app: &App, width: usize) -> Paragraph<'static> {
     let keys: &[(&str, &str)] = match app.tab {
+        // An open bAbI run's record (bAbI trains from the command line).
+        Tab::Train if app.snapshot.is_none() && app.story.is_some() => &[
+            ("5", "its stories"),
+            ("3", "runs"),
+            ("Tab", "view"),
+            ("?", "help"),
+            ("q", "quit"),
+        ],
         Tab::Train => &[
             ("t", "start/pause"),
             ("s", "save"),
@@ -122,6 +135,15 @@ fn key_bar(app: &App, width: usize) -> Paragraph<'static> {
             ("d", "delete"),
             ("?", "help"),
         ],
+        Tab::Story => &[
+            ("←/→", "question"),
+            ("↑/↓", "sentence"),
+            ("space", "hide"),
+            ("x", "all"),
+            ("w", "wrong"),
+            ("?", "help"),
+        ],
+
         Tab::Analysis => &[
             ("↑/↓", "cluster"),
             ("m", "map"),

@@ -77,15 +77,30 @@ pub fn render(app: &App, f: &mut Frame, area: Rect) {
                         .status
                         .as_ref()
                         .map_or(s.modified_unix, |x| x.updated_unix);
+                    // A bAbI run: its task(s), CommNet or Independent, and its error in %.
+                    let (task, kind, best) = match &r.babi {
+                        Some(b) => (
+                            b.task_label(),
+                            b.model.to_string(),
+                            b.error().map_or(Fit::from("-"), |(e, _)| {
+                                format!("{:.1}%", 100.0 * e).into()
+                            }),
+                        ),
+                        None => (
+                            g("/task/name"),
+                            g("/model/kind"),
+                            r.best.map_or(Fit::from("-"), |b| Fit::Num(b, 3)),
+                        ),
+                    };
                     fitted(vec![
                         mark.into(),
                         r.listing.id.clone().into(),
-                        g("/task/name").into(),
-                        g("/model/kind").into(),
+                        task.into(),
+                        kind.into(),
                         g("/model/module").into(),
                         status.into(),
                         s.epochs.to_string().into(),
-                        r.best.map_or(Fit::from("-"), |b| Fit::Num(b, 3)),
+                        best,
                         if r.has_analysis { "yes" } else { "" }.into(),
                         date_string(date).into(),
                     ])
@@ -144,6 +159,24 @@ pub fn render(app: &App, f: &mut Frame, area: Rect) {
                 Err(e) => Some(format!(" broken: {e} ")),
                 Ok(s) => s.damage.as_ref().map(|d| format!(" damaged: {d} ")),
             });
+        // A selected bAbI run's errors in full (the list's `best` column has one of them).
+        let babi = app
+            .runs
+            .get(app.run_sel)
+            .and_then(|r| r.babi.as_ref())
+            .map(|b| {
+                let test = b
+                    .test_error
+                    .map_or("not tested yet".into(), |e| format!("{:.1} %", 100.0 * e));
+                let valid = b.best_valid().map_or("-".into(), |(e, ep)| {
+                    format!("{:.1} % (epoch {ep})", 100.0 * e)
+                });
+                format!(
+                    " {} {}: test error {test}, best validation error {valid}; Enter opens its stories ",
+                    b.task_label(),
+                    b.model
+                )
+            });
         // The table scrolls to keep the selected run on screen.
         let mut state =
             TableState::default().with_selected(shown.iter().position(|&i| i == app.run_sel));
@@ -152,10 +185,13 @@ pub fn render(app: &App, f: &mut Frame, area: Rect) {
                 Block::default()
                     .borders(Borders::ALL)
                     .title(title)
-                    .title_bottom(Line::styled(
-                        fit::text(&problem.unwrap_or_default(), inner as usize),
-                        theme::BAD,
-                    ))
+                    .title_bottom(match (problem, babi) {
+                        (Some(p), _) => Line::styled(fit::text(&p, inner as usize), theme::BAD),
+                        (None, b) => Line::styled(
+                            fit::text(&b.unwrap_or_default(), inner as usize),
+                            theme::DIM,
+                        ),
+                    })
                     .border_style(if app.confirm_delete {
                         theme::BAD
                     } else {

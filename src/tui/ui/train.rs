@@ -15,6 +15,10 @@ use ratatui::widgets::{
 };
 
 pub fn render(app: &App, f: &mut Frame, area: Rect) {
+    // An open bAbI run, no training under way: its record.
+    if let (None, Some(v)) = (&app.snapshot, &app.story) {
+        return super::story_train::render(v, f, area);
+    }
     let Some(s) = &app.snapshot else {
         f.render_widget(
             Paragraph::new("building the model...").block(Block::default().borders(Borders::ALL)),
