@@ -27,7 +27,7 @@ for size in 80x24 140x45; do
   cap story
   keys Down Down Down Down Down Down
   keys Space; cap story-hidden
-  keys x; keys w; cap story-next-wrong
+  keys x; WAIT=15 keys w; cap story-next-wrong
   keys 3; cap babi-runs
   keys 1; cap babi-train
   keys q; sleep 2
