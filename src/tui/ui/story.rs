@@ -135,7 +135,9 @@ fn agents_table(app: &App, v: &StoryView, f: &mut Frame, area: Rect) {
             } else {
                 cells.extend(a.moved.iter().map(|&m| Fit::Num(m as f64, 2)));
                 cells.push(Fit::Num(a.contribution as f64, 2));
-                cells.push(Fit::Text(format!("{:.0}%", 100.0 * a.share)));
+                // Rounded to 0, a share is 0 % whatever its sign.
+                let pct = (100.0 * a.share).round();
+                cells.push(Fit::Text(format!("{:.0}%", pct + 0.0)));
             }
             let row = Row::new(fit::row(&fit::pick(&cells, &keep), inner, &widths));
             if i == v.selected {
