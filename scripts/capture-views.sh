@@ -42,6 +42,18 @@ for size in 80x24 140x45; do
   keys t; sleep 12; cap levers-train-running
   keys 2; cap levers-episode
   keys q; sleep 3
+  # Two rounds of targeted attention on the hard junction: whom the selected car listens to.
+  rm -rf "$WORK/att" && mkdir -p "$WORK/att"
+  start "$B --dir $WORK/att tui --preset beyond-traffic-hard-tarmac2-rnn --threads 1 --set train.episodes_per_update=8 --set train.updates_per_epoch=2"
+  keys 2; keys Right Right Right Right Right Right Right Right Right Right Right Right
+  keys Down Down Down Down Down Down Down; cap episode-attention
+  keys r; cap episode-attention-round-1
+  keys q; sleep 3
+  # Combat: the win, draw and loss curves of the Train view.
+  rm -rf "$WORK/cmb" && mkdir -p "$WORK/cmb"
+  start "$B --dir $WORK/cmb tui --preset combat-commnet-mlp --threads 1 --set train.episodes_per_update=16 --set train.updates_per_epoch=4"
+  keys t; keys + + +; sleep 20; cap combat-train-running
+  keys q; sleep 3
 done
 tmux kill-session -t $S 2>/dev/null
 rm -rf "$WORK"

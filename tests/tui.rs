@@ -197,6 +197,8 @@ fn synthetic_analysis() -> commnet::analysis::AnalysisFile {
                         comm_norm: 0.0,
                         hears: (0..3).filter(|&o| o != s).collect(),
                         columns: Vec::new(),
+                        attention: Vec::new(),
+                        gate: None,
                     }
                 })
                 .collect();
@@ -258,6 +260,7 @@ fn synthetic_analysis() -> commnet::analysis::AnalysisFile {
         }),
         levers: None,
         combat: None,
+        listening: None,
     }
 }
 
@@ -650,6 +653,7 @@ fn charts_draw_each_update_of_the_first_epoch_before_it_ends() {
             reward: -5.0 + 0.1 * u as f64,
             baseline_loss: 1.0 / u as f64,
             xent: 0.0,
+            ..Default::default()
         })
         .collect();
     app.accept(s);

@@ -1,8 +1,9 @@
 //! Saved analyses: `saved_runs/<run>/analysis/analysis.json` and its CSV tables.
 //!
-//! # Format (version 1)
+//! # Format (version 2)
 //! One JSON document, written atomically:
-//! `{"format_version": 1, "run", "task", "model", "created_unix", "settings", "traffic", "levers"}`.
+//! `{"format_version": 2, "run", "task", "model", "created_unix", "settings", "traffic", "levers",
+//! "combat", "listening"}`.
 //! - `settings`: episodes, evaluation seed, curriculum hardness, hop, cluster choice, probe
 //!   episodes, the analysis seed.
 //! - `traffic` (traffic runs): `layout` (one string per grid row, one character per cell:
@@ -15,6 +16,11 @@
 //!   norms of c~ and h, `cp`/`hp` their first three principal coordinates, `k` cluster).
 //! - `levers` (lever runs): a [`LeverStudy`]: the PCA of the concatenated hidden states, the
 //!   Spearman correlations of each coordinate with the ID and with the in-game rank, samples.
+//! - `listening` (models with targeted attention or a communication gate, on a map): a
+//!   [`ListeningMaps`]: per cell, the mean attention an agent there receives (one map per
+//!   round) and the gate's open rate, each a mean and its sample count per cell.
+//!
+//! Version 1 is version 2 without `listening`, and reads as such.
 //!
 //! The CSV files beside it hold the same tables for other tools: `samples.csv`,
 //! `probe_samples.csv`, `clusters.csv`, `cells.csv`, `pca.csv`, `levers.csv`.
@@ -22,13 +28,16 @@
 use super::cluster::ClusterChoice;
 use super::combat::CombatAnalysis;
 use super::levers::LeverStudy;
+use super::listening::ListeningMaps;
 use super::study::Study;
 use crate::runs::atomic_write;
 use serde::{Deserialize, Serialize};
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
-pub const ANALYSIS_FORMAT_VERSION: u32 = 1;
+pub const ANALYSIS_FORMAT_VERSION: u32 = 2;
+/// The oldest format this build reads (version 1 lacks only `listening`).
+pub const ANALYSIS_OLDEST_FORMAT: u32 = 1;
 pub const ANALYSIS_DIR: &str = "analysis";
 pub const ANALYSIS_FILE: &str = "analysis.json";
 
@@ -89,6 +98,9 @@ pub struct AnalysisFile {
     /// Combat runs: the study with combat's labels and its tables.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub combat: Option<CombatAnalysis>,
+    /// Where agents listen and speak (attention received, gate open rate per cell).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub listening: Option<ListeningMaps>,
 }
 
 /// Where a run's analysis lives.
@@ -125,14 +137,15 @@ impl AnalysisFile {
                 found,
             });
         }
-        if found < ANALYSIS_FORMAT_VERSION {
+        if found < ANALYSIS_OLDEST_FORMAT {
             return Err(AnalysisError::OlderFormat {
                 path: path.into(),
                 found,
             });
         }
-        let f: AnalysisFile = serde_json::from_value(v).map_err(|e| corrupt(e.to_string()))?;
+        let mut f: AnalysisFile = serde_json::from_value(v).map_err(|e| corrupt(e.to_string()))?;
         f.check().map_err(corrupt)?;
+        f.format_version = ANALYSIS_FORMAT_VERSION;
         Ok(f)
     }
 
@@ -171,6 +184,16 @@ impl AnalysisFile {
                     "{}: sample in cluster {} of {}",
                     st.label, s.cluster, st.clustering.k
                 ));
+            }
+        }
+        if let Some(l) = &self.listening {
+            let cells = l.rows * l.cols;
+            let maps = l.attention.iter().chain(&l.gate_open);
+            if maps
+                .into_iter()
+                .any(|m| m.mean.len() != cells || m.samples.len() != cells)
+            {
+                return Err(format!("listening maps do not match {}x{}", l.rows, l.cols));
             }
         }
         if self.traffic.is_none() && self.levers.is_none() && self.combat.is_none() {

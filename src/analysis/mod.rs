@@ -6,6 +6,7 @@ pub mod cluster;
 pub mod combat;
 pub mod file;
 pub mod levers;
+pub mod listening;
 pub mod pca;
 pub mod plots;
 pub mod record;

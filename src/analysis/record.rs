@@ -14,7 +14,10 @@
 //! the action probabilities of every head, the action taken, the baseline b(s), the final hidden
 //! state h and the outgoing communication vector of every hop that sends one (C h + b_C for the
 //! linear cell, raw h for LSTM and the deep cell), with its norm, and the task's named values
-//! (`columns`: combat's `hp`, `cd`, `target`). Combat frames also hold a `trace`
+//! (`columns`: combat's `hp`, `cd`, `target`); for a model with targeted attention the weights
+//! it gave itself and each agent it heard in every round (`attention`, `[slot, weight]` pairs),
+//! and for a model with a gate the gate it drew (`gate`); both are left out when the model has
+//! none, so files without them read unchanged. Combat frames also hold a `trace`
 //! ([`crate::envs::StepTrace`]): every unit's cell, health, cooldown and alive flag, and what the
 //! step before the frame did (the initiative order, the bots' random draws, every unit's
 //! command, the hits), so each frame's state re-derives from the previous frame's with the
@@ -55,6 +58,16 @@ pub struct AgentFrame {
     /// `hp`, `cd`, `target`); absent for tasks without any.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub columns: Vec<(String, String)>,
+    /// Targeted attention (`model.comm = tarmac`): for each round (recurrent modules) or
+    /// attending hop (MLP) of the step, in order, the agent's softmax weights a_ij over itself
+    /// and the agents it hears, as `(slot, a_ij)`, itself first. Read off the rollout's own
+    /// attention op; empty for the mean and for absent agents.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub attention: Vec<Vec<(usize, f32)>>,
+    /// The communication gate (`model.gate`) the agent drew at this step: open means it speaks
+    /// in the next exchange. Absent for models without a gate and for absent agents.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub gate: Option<bool>,
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -286,6 +299,17 @@ pub fn record_episodes(
                     let hears = (gr.offsets()[c] as usize..gr.offsets()[c + 1] as usize)
                         .map(|k| v.col_slot[gr.senders()[k] as usize] as usize)
                         .collect();
+                    let attention = if v.alive[c] {
+                        v.out
+                            .attention
+                            .iter()
+                            .filter_map(|&r| v.graph.attention_weights(r))
+                            .map(|w| w.of(c).map(|(s, a)| (v.col_slot[s] as usize, a)).collect())
+                            .collect()
+                    } else {
+                        Vec::new()
+                    };
+                    let gate = v.gate.filter(|_| v.alive[c]).map(|g| g[c] == 1);
                     f.agents.push(AgentFrame {
                         slot,
                         alive: v.alive[c],
@@ -311,6 +335,8 @@ pub fn record_episodes(
                         } else {
                             Vec::new()
                         },
+                        attention,
+                        gate,
                     });
                 }
                 rec.frames.push(f);

@@ -1,6 +1,6 @@
 //! `commnet analyze`: play episodes with a trained policy, record them, and build the
 //! [`AnalysisFile`] (traffic: main study and two-car probe; levers: the Fig. 4 study; combat:
-//! the study with combat's labels and its tables).
+//! the study with combat's labels and its tables; with attention or a gate, the listening maps).
 
 use super::cluster::ClusterChoice;
 use super::combat::{COMBAT_LABELS, CombatAnalysis};
@@ -8,6 +8,7 @@ use super::file::{
     ANALYSIS_FORMAT_VERSION, AnalysisError, AnalysisFile, AnalysisSettings, TrafficAnalysis,
 };
 use super::levers::build_lever_study;
+use super::listening::listening_maps;
 use super::record::{EpisodeRecord, record_episodes};
 use super::study::{Fit, Study, build_study, build_study_with};
 use crate::envs::Scene;
@@ -163,6 +164,7 @@ pub fn analyze(
         traffic: None,
         levers: None,
         combat: None,
+        listening: None,
     };
     match &tr.cfg.task {
         TaskConfig::Combat(cc) => {
@@ -191,6 +193,7 @@ pub fn analyze(
             )
             .map_err(err)?;
             file.combat = Some(CombatAnalysis::new(main));
+            file.listening = listening_maps(&recs, (cc.size, cc.size));
         }
         TaskConfig::Levers(_) => {
             if opts.agents.is_some() {
@@ -239,6 +242,7 @@ pub fn analyze(
                 },
             )
             .map_err(err)?;
+            file.listening = listening_maps(&recs, dims);
             let (probe, probe_note) = if opts.probe_episodes == 0 {
                 (None, Some("skipped (--probe-episodes 0)".to_string()))
             } else {

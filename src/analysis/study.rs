@@ -568,6 +568,8 @@ mod tests {
             comm_norm: 0.0,
             hears,
             columns: Vec::new(),
+            attention: Vec::new(),
+            gate: None,
         }
     }
 

@@ -67,6 +67,10 @@ pub struct StepOutput {
     /// Log-probabilities of the communication gate, 2 x N (row 1: open), for models with one:
     /// the action decides whether the agent's state enters the next exchange.
     pub gate: Option<Var>,
+    /// The attention read of each round (recurrent modules) or hop (MLP) that attends, in
+    /// order, for models with targeted attention: its node holds the weights a_ij
+    /// ([`Graph::attention_weights`]) a viewer shows. Empty for the mean.
+    pub attention: Vec<Var>,
 }
 
 /// Parameter ids of one module f^i.
@@ -359,6 +363,7 @@ impl Controller {
     /// the episode's concatenated state.
     /// `pre` plus what this hop hears from the others' `h` (nothing for the independent model).
     /// `pre` may be consumed (its buffer reused): the caller reads only the result.
+    #[allow(clippy::too_many_arguments)]
     fn hear(
         &self,
         g: &mut Graph,
@@ -366,10 +371,11 @@ impl Controller {
         h: Var,
         b: &StepBatch,
         messages: &mut Vec<Var>,
+        reads: &mut Vec<Var>,
         pre: Var,
     ) -> Var {
         if let Some(att) = &m.att {
-            return self.hear_attention(g, att, h, b, messages, pre);
+            return self.hear_attention(g, att, h, b, (messages, reads), pre);
         }
         if let Some((c, cb)) = m.c {
             let (c, cb) = (g.param(c), g.param(cb));
@@ -469,6 +475,8 @@ impl Controller {
         messages.clear();
         let mut words = std::mem::take(&mut scratch.words);
         words.clear();
+        let mut reads = std::mem::take(&mut scratch.reads);
+        reads.clear();
         let mut out_carry = Carry::default();
         let h = match (cfg.module, cfg.mlp_cell) {
             (ModuleKind::Mlp, MlpCell::Deep { .. }) => {
@@ -488,7 +496,7 @@ impl Controller {
                             let w = g.param(w);
                             // E x + W h + b_W in one node (the add fused into the product).
                             let mut pre = g.linear_acc(h, w, Some(wb), ex);
-                            pre = self.hear(g, m, h, b, &mut messages, pre);
+                            pre = self.hear(g, m, h, b, &mut messages, &mut reads, pre);
                             if let Some(prev) = words.last() {
                                 let prev: &WordChoice = prev;
                                 let ws = prev.words.clone();
@@ -534,7 +542,7 @@ impl Controller {
                             } else {
                                 g.linear_acc(h, w, Some(wb), ex)
                             };
-                            self.hear(g, m, h, b, &mut messages, pre)
+                            self.hear(g, m, h, b, &mut messages, &mut reads, pre)
                         }
                     };
                     if let Some(pw) = prev_words {
@@ -582,6 +590,7 @@ impl Controller {
             words,
             carry: out_carry,
             gate,
+            attention: reads,
         }
     }
 
@@ -628,6 +637,7 @@ pub struct Scratch {
     word_idx: Vec<u32>,
     log_probs: Vec<Var>,
     messages: Vec<Var>,
+    reads: Vec<Var>,
     words: Vec<WordChoice>,
     word_vecs: Vec<Vec<u32>>,
 }
@@ -637,6 +647,7 @@ impl Scratch {
     pub fn recycle(&mut self, out: StepOutput) {
         self.log_probs = out.log_probs;
         self.messages = out.messages;
+        self.reads = out.attention;
         let mut words = out.words;
         for w in words.drain(..) {
             self.word_vecs.push(w.words);

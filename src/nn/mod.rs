@@ -9,7 +9,7 @@ pub mod tensor;
 
 pub use optim::{Adam, Optimizer, RmsProp, Sgd, clip_global_norm, global_norm};
 pub use params::{ParamId, Params};
-pub use tape::{CommGraph, Graph, Tape, Var};
+pub use tape::{AttentionWeights, CommGraph, Graph, Tape, Var};
 pub use tensor::{Mat, gemm};
 
 #[cfg(test)]

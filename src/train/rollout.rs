@@ -397,6 +397,7 @@ impl Shard {
                 out: &out,
                 envs,
                 heard: traj.gate.heard(cols.heard(how)),
+                gate: traj.gate.drawn(col_start, col_start + n_cols),
             });
             traj.record_step(&out, col_start, n_cols, word_start, mark);
             carry = out.carry;
@@ -771,6 +772,9 @@ pub struct StepView<'a, 'g> {
     pub envs: &'a [Box<dyn Env>],
     /// Who each column heard at this step (column indices of this step).
     pub heard: &'a CommGraph,
+    /// The communication gate each column drew at this step (1 = open: it speaks in the next
+    /// exchange), for models with a gate.
+    pub gate: Option<&'a [u32]>,
 }
 
 /// Build the communication graph over columns: receivers hear the other alive columns of their

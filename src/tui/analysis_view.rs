@@ -16,21 +16,20 @@ pub enum MapKind {
     CommNorm,
     /// Braking rate per cell (Appendix D, right).
     Brakes,
+    /// Mean attention received per cell at round r (targeted attention).
+    Attention(usize),
+    /// Communication gate's open rate per cell.
+    GateOpen,
 }
 
 impl MapKind {
-    pub fn next(self) -> MapKind {
+    pub fn title(self) -> String {
         match self {
-            MapKind::Emitted => MapKind::CommNorm,
-            MapKind::CommNorm => MapKind::Brakes,
-            MapKind::Brakes => MapKind::Emitted,
-        }
-    }
-    pub fn title(self) -> &'static str {
-        match self {
-            MapKind::Emitted => "emitted at",
-            MapKind::CommNorm => "mean |c~| per cell",
-            MapKind::Brakes => "braking rate per cell",
+            MapKind::Emitted => "emitted at".into(),
+            MapKind::CommNorm => "mean |c~| per cell".into(),
+            MapKind::Brakes => "braking rate per cell".into(),
+            MapKind::Attention(r) => format!("attention received, round {}", r + 1),
+            MapKind::GateOpen => "gate open rate per cell".into(),
         }
     }
 }
@@ -220,6 +219,26 @@ impl AnalysisView {
         let cur = self.cluster.map_or(0, |c| c as i32 + 1);
         let next = (cur + delta).rem_euclid(n);
         self.cluster = (next > 0).then(|| next as usize - 1);
+    }
+
+    /// The maps this analysis can draw, in the order `m` steps through them: the study's
+    /// three, then the listening maps it holds (attention per round, the gate).
+    pub fn maps(&self) -> Vec<MapKind> {
+        let mut out = vec![MapKind::Emitted, MapKind::CommNorm, MapKind::Brakes];
+        if let Some(l) = self.file.as_ref().ok().and_then(|f| f.listening.as_ref()) {
+            out.extend((0..l.attention.len()).map(MapKind::Attention));
+            if l.gate_open.is_some() {
+                out.push(MapKind::GateOpen);
+            }
+        }
+        out
+    }
+
+    /// The next map (`m`), wrapping.
+    pub fn next_map(&mut self) {
+        let maps = self.maps();
+        let i = maps.iter().position(|&m| m == self.map).unwrap_or(0);
+        self.map = maps[(i + 1) % maps.len()];
     }
 
     /// Toggle the two-car probe; says why not when there is none.

@@ -577,6 +577,9 @@ impl App {
                     "cannot steer here (pick an alive agent before the last step)".into()
                 });
             }
+            KeyCode::Char('r') if !p.cycle_round() => {
+                self.message = Some("one round of attention here (or none)".into());
+            }
             KeyCode::Char('x') => {
                 p.overrides.clear();
                 let s = p.seed;
@@ -716,7 +719,7 @@ impl App {
         match k.code {
             KeyCode::Down | KeyCode::Char('j') => v.select(1),
             KeyCode::Up | KeyCode::Char('k') => v.select(-1),
-            KeyCode::Char('m') => v.map = v.map.next(),
+            KeyCode::Char('m') => v.next_map(),
             KeyCode::Char('z') => v.pc3 = !v.pc3,
             KeyCode::Char('p') => {
                 if let Err(e) = v.toggle_probe() {

@@ -26,6 +26,8 @@ pub struct Player {
     pub selected: usize,
     /// The action `Enter` forces (cycled with `[` / `]`).
     pub pick: u32,
+    /// The attention round the view shows (`r` cycles; `usize::MAX`: the last).
+    pub round: usize,
 }
 
 /// How agents are numbered on screen: from 1, as the traffic grid draws cars and its
@@ -50,6 +52,7 @@ impl Player {
             playing: false,
             selected: 0,
             pick: 0,
+            round: usize::MAX,
         }
     }
 
@@ -131,6 +134,25 @@ impl Player {
             .get(a as usize)
             .cloned()
             .unwrap_or_else(|| a.to_string())
+    }
+
+    /// Attention rounds of the selected agent at the current frame (0 without attention).
+    pub fn rounds(&self) -> usize {
+        self.record
+            .frames
+            .get(self.frame)
+            .and_then(|f| f.agents.get(self.selected))
+            .map_or(0, |a| a.attention.len())
+    }
+
+    /// Show the next attention round (wrapping); `false` when there is one round or none.
+    pub fn cycle_round(&mut self) -> bool {
+        let n = self.rounds();
+        if n < 2 {
+            return false;
+        }
+        self.round = (self.round.min(n - 1) + 1) % n;
+        true
     }
 
     /// Another seed: a fresh episode, overrides cleared.

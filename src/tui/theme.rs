@@ -106,6 +106,17 @@ pub fn heard_bg() -> Color {
     }
 }
 
+/// Background of a cell the selected agent attends to, by the weight `w` in [0, 1]: from
+/// barely tinted to a full violet, a hue no car colour and neither selection highlight uses.
+pub fn attention_bg(w: f32) -> Color {
+    let w = w.clamp(0.0, 1.0);
+    let mix = |a: f32, b: f32| (a + (b - a) * w) as u8;
+    match current() {
+        Theme::Dark => Color::Rgb(mix(50.0, 125.0), mix(30.0, 45.0), mix(60.0, 170.0)),
+        Theme::Light => Color::Rgb(mix(245.0, 195.0), mix(235.0, 150.0), mix(255.0, 245.0)),
+    }
+}
+
 /// Terminal style of a grid character.
 pub fn cell(style: CellStyle, flash: bool) -> Style {
     match style {

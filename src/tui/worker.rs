@@ -44,6 +44,9 @@ pub struct Snapshot {
     /// reward, no baseline: those charts are not drawn).
     pub task: &'static str,
     pub supervised: bool,
+    /// The names of the task's own outcomes, in the task's order (combat: win, draw, loss,
+    /// enemy_health), so the charts draw them whatever the task.
+    pub outcome_names: &'static [&'static str],
     pub paper_cell: String,
     pub epoch: usize,
     pub epochs: usize,
@@ -64,7 +67,7 @@ pub struct Snapshot {
 }
 
 /// One update's statistics, on the charts' epoch axis (`x` is fractional within an epoch).
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Debug, Default, PartialEq)]
 pub struct UpdatePoint {
     pub x: f64,
     pub score: f64,
@@ -72,6 +75,9 @@ pub struct UpdatePoint {
     pub reward: f64,
     pub baseline_loss: f64,
     pub xent: f64,
+    /// The task's own outcomes over the update's episodes, by name (as an epoch's
+    /// [`EpochMetrics::outcomes`]); empty for a task without any.
+    pub outcomes: std::collections::BTreeMap<String, f64>,
 }
 
 impl UpdatePoint {
@@ -91,6 +97,7 @@ impl UpdatePoint {
                 0.0
             },
             xent: s.xent / (eps * j),
+            outcomes: s.outcome_means(tr.outcome_names()),
         }
     }
 }
@@ -162,6 +169,7 @@ fn snapshot(
         title: tr.cfg.name.clone(),
         task: tr.cfg.task.label(),
         supervised: tr.cfg.train.method == crate::train::config::Method::Supervised,
+        outcome_names: tr.outcome_names(),
         paper_cell: tr.cfg.paper_cell.clone().unwrap_or_default(),
         epoch: tr.epoch,
         epochs: tr.cfg.train.epochs,
@@ -405,6 +413,7 @@ fn fail(stx: &Sender<Snapshot>, msg: String) {
         title: String::new(),
         task: "",
         supervised: false,
+        outcome_names: &[],
         paper_cell: String::new(),
         epoch: 0,
         epochs: 0,

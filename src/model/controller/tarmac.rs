@@ -71,14 +71,14 @@ impl AttParams {
 impl Controller {
     /// `pre + C_a attend(W_q h + b_q, W_k h + b_k, W_v h + b_v)` over `b.graph` (the others
     /// this column hears, itself added by the op); the values are what the step records as its
-    /// messages. `pre` is consumed.
+    /// messages, the read (whose node holds the weights) goes to `reads`. `pre` is consumed.
     pub(super) fn hear_attention(
         &self,
         g: &mut Graph,
         att: &AttParams,
         h: Var,
         b: &StepBatch,
-        messages: &mut Vec<Var>,
+        (messages, reads): (&mut Vec<Var>, &mut Vec<Var>),
         pre: Var,
     ) -> Var {
         let layer = |g: &mut Graph, (w, wb): (ParamId, ParamId)| {
@@ -90,6 +90,7 @@ impl Controller {
         let v = layer(g, att.v);
         messages.push(v);
         let read = g.attend(q, k, v, b.graph);
+        reads.push(read);
         let c = g.param(att.c);
         g.linear_acc_into(read, c, None, pre)
     }

@@ -131,6 +131,45 @@ impl<'a> Graph<'a> {
     }
 }
 
+/// The attention weights a recorded [`Graph::attend`] formed: receiver r's softmax over
+/// itself and its senders, what a viewer shows as "whom it listens to".
+#[derive(Clone, Copy, Debug)]
+pub struct AttentionWeights<'t> {
+    offsets: &'t [u32],
+    list: &'t [u32],
+    probs: &'t [f32],
+}
+
+impl AttentionWeights<'_> {
+    /// Receivers (columns of the step).
+    pub fn n_receivers(&self) -> usize {
+        self.offsets.len().saturating_sub(1)
+    }
+
+    /// Receiver r's `(column, a_rs)` pairs, itself first.
+    pub fn of(&self, r: usize) -> impl Iterator<Item = (usize, f32)> + '_ {
+        let (a, b) = (self.offsets[r] as usize, self.offsets[r + 1] as usize);
+        self.list[a..b]
+            .iter()
+            .zip(&self.probs[a..b])
+            .map(|(&s, &p)| (s as usize, p))
+    }
+}
+
+impl Graph<'_> {
+    /// The weights of node `v` when it is an [`Graph::attend`] (`None` for any other node).
+    pub fn attention_weights(&self, v: Var) -> Option<AttentionWeights<'_>> {
+        match self.tape.nodes[v.index()].op {
+            Op::Attend(op) => Some(AttentionWeights {
+                offsets: &self.tape.u32s[op.offsets.range()],
+                list: &self.tape.u32s[op.list.range()],
+                probs: &self.tape.f32s[op.probs.range()],
+            }),
+            _ => None,
+        }
+    }
+}
+
 /// Softmax of a short row of scores, in place (max-shifted).
 fn softmax_in_place(x: &mut [f32]) {
     let m = x.iter().copied().fold(f32::NEG_INFINITY, f32::max);

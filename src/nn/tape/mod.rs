@@ -38,6 +38,7 @@ mod op;
 mod pool;
 mod sink;
 
+pub use attention::AttentionWeights;
 pub use comm::CommGraph;
 pub use graph::{Graph, Tape};
 

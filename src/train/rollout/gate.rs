@@ -45,6 +45,11 @@ impl Gates {
         &self.actions[a..b]
     }
 
+    /// The actions drawn for columns `a..b`, `None` for a model without a gate.
+    pub(super) fn drawn(&self, a: usize, b: usize) -> Option<&[u32]> {
+        self.mode.map(|_| &self.actions[a..b])
+    }
+
     fn is_open(&self, ep: u32, slot: u32) -> bool {
         self.open[ep as usize * self.j_slots + slot as usize]
     }

@@ -355,6 +355,16 @@ fn shade(hi: (u8, u8, u8), a: f32) -> Color {
     Color::Rgb(mix(hi.0), mix(hi.1), mix(hi.2))
 }
 
+/// The listening map (attention at a round, or the gate) the view's map kind names.
+fn listening_map(v: &AnalysisView) -> Option<&crate::analysis::listening::CellMeans> {
+    let l = v.file.as_ref().ok()?.listening.as_ref()?;
+    match v.map {
+        MapKind::Attention(r) => l.attention.get(r),
+        MapKind::GateOpen => l.gate_open.as_ref(),
+        _ => None,
+    }
+}
+
 fn heat_map(v: &AnalysisView, st: &Study, f: &mut Frame, area: Rect) {
     let h = &st.heat;
     let layout: Vec<Vec<char>> = v
@@ -392,6 +402,17 @@ fn heat_map(v: &AnalysisView, st: &Study, f: &mut Frame, area: Rect) {
             }
             (255, 70, 70)
         }
+        MapKind::Attention(_) | MapKind::GateOpen => {
+            if let Some(m) = listening_map(v) {
+                vals.clone_from(&m.mean);
+                vals.resize(h.rows * h.cols, None);
+            }
+            if v.map == MapKind::GateOpen {
+                (0, 190, 140)
+            } else {
+                (240, 160, 40)
+            }
+        }
     };
     let max = vals.iter().flatten().copied().fold(f32::MIN, f32::max);
     let min = vals.iter().flatten().copied().fold(f32::MAX, f32::min);
@@ -424,7 +445,10 @@ fn heat_map(v: &AnalysisView, st: &Study, f: &mut Frame, area: Rect) {
         match v.map {
             MapKind::Emitted => format!("{min:.0}..{max:.0} vectors"),
             MapKind::CommNorm => format!("{min:.2}..{max:.2}"),
-            MapKind::Brakes => format!("{:.0}%..{:.0}%", min * 100.0, max * 100.0),
+            MapKind::Brakes | MapKind::GateOpen => {
+                format!("{:.0}%..{:.0}%", min * 100.0, max * 100.0)
+            }
+            MapKind::Attention(_) => format!("{min:.2}..{max:.2} mean weight"),
         }
     } else {
         "no data".into()

@@ -2,6 +2,7 @@
 
 use super::fit::{self, Fit};
 use super::grid;
+use super::listen;
 use crate::tui::app::App;
 use crate::tui::player::agent_number;
 use crate::tui::theme;
@@ -51,7 +52,10 @@ pub fn render(app: &App, f: &mut Frame, area: Rect) {
         }
     }
     let flash = app.tick % 4 < 2 && grid::has_collision(fr);
-    let mut lines = grid::lines(&tg, flash, &outline, &heard);
+    // Targeted attention shades the agents the selected one attends to; a closed gate dims.
+    let round = sel.and_then(|a| listen::round(a, p.round));
+    let marks = listen::marks(scene, fr, sel, round.unwrap_or(0));
+    let mut lines = grid::lines_marked(&tg, flash, &outline, &heard, &marks);
     lines.push(Line::raw(""));
     let last = rec.frames.len() - 1;
     lines.push(Line::raw(format!(
@@ -71,6 +75,13 @@ pub fn render(app: &App, f: &mut Frame, area: Rect) {
             theme::WARN,
         ));
     }
+    // The listing ends in `…` when it is wider than the panel (heaviest weights first).
+    let inner_w = left.width.saturating_sub(2) as usize;
+    lines.extend(
+        listen::lines(fr, sel, round.unwrap_or(0))
+            .into_iter()
+            .map(|l| fit::line(l, inner_w)),
+    );
     if p.frame == last {
         lines.push(Line::styled(
             format!(
@@ -80,6 +91,14 @@ pub fn render(app: &App, f: &mut Frame, area: Rect) {
             ),
             if rec.success { theme::OK } else { theme::BAD },
         ));
+    }
+    let (has_att, has_gate) = listen::has(fr);
+    let legend = listen::legend(has_att, has_gate);
+    if !legend.is_empty()
+        && lines.len() + 1 + legend.len() <= left.height.saturating_sub(2) as usize
+    {
+        lines.push(Line::raw(""));
+        lines.extend(legend.into_iter().map(|l| fit::line(l, inner_w)));
     }
     f.render_widget(
         Paragraph::new(lines).block(Block::default().borders(Borders::ALL).title(fit::text(
@@ -100,7 +119,18 @@ pub fn render(app: &App, f: &mut Frame, area: Rect) {
     let e = extra.len();
     let mut header: Vec<Fit> = ["#", "who", "pos"].map(Fit::from).into();
     header.extend(extra.iter().map(|k| Fit::from(k.as_str())));
-    header.extend(["P(action)", "act", "b(s)", "|c|", "hears"].map(Fit::from));
+    header.extend(["P(action)", "act"].map(Fit::from));
+    // A targeted-attention model's weight from the selected agent to each row's, a gated
+    // model's gate draw, beside the action they go with.
+    let (has_att, has_gate) = listen::has(fr);
+    let l = has_att as usize + has_gate as usize;
+    if has_att {
+        header.push(Fit::from("att"));
+    }
+    if has_gate {
+        header.push(Fit::from("gate"));
+    }
+    header.extend(["b(s)", "|c|", "hears"].map(Fit::from));
     let mut widths = vec![
         Constraint::Length(4),
         Constraint::Length(10),
@@ -117,6 +147,9 @@ pub fn render(app: &App, f: &mut Frame, area: Rect) {
     widths.extend([
         Constraint::Length((5 * names.len() as u16).clamp(10, probs_max)),
         Constraint::Length(6),
+    ]);
+    widths.extend((0..l).map(|_| Constraint::Length(5)));
+    widths.extend([
         Constraint::Length(7),
         Constraint::Length(6),
         Constraint::Length(5),
@@ -127,7 +160,7 @@ pub fn render(app: &App, f: &mut Frame, area: Rect) {
     // fits its cells to the widths it gets (fewer decimals, then `…`), never cutting one
     // silently.
     let inner = table_area.width.saturating_sub(2);
-    let mut drop_order = vec![7 + e, 6 + e, 1, 2];
+    let mut drop_order = vec![7 + e + l, 6 + e + l, 1, 2];
     drop_order.extend((3..3 + e).rev());
     let keep = fit::keep_columns(inner, &widths, &drop_order);
     let widths = fit::pick(&widths, &keep);
@@ -167,9 +200,21 @@ pub fn render(app: &App, f: &mut Frame, area: Rect) {
                 let v = a.columns.iter().find(|(n, _)| n == k);
                 Fit::Text(v.map_or(String::new(), |(_, v)| v.clone()))
             }));
+            cells.extend([probs, Fit::Text(act)]);
+            if has_att {
+                let w = sel
+                    .zip(round)
+                    .and_then(|(s, r)| listen::weight(s, r, a.slot));
+                cells.push(w.map_or(Fit::from("-"), |w| Fit::Num(w as f64, 2)));
+            }
+            if has_gate {
+                cells.push(Fit::from(match a.gate {
+                    Some(true) => "open",
+                    Some(false) => "shut",
+                    None => "-",
+                }));
+            }
             cells.extend([
-                probs,
-                Fit::Text(act),
                 Fit::Num(a.baseline as f64, 3),
                 Fit::Num(a.comm_norm as f64, 2),
                 Fit::Text(a.hears.len().to_string()),

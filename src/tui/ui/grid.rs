@@ -14,6 +14,27 @@ pub fn lines(
     outline: &[(usize, usize)],
     range: &[(usize, usize)],
 ) -> Vec<Line<'static>> {
+    lines_marked(g, flash, outline, range, &Marks::default())
+}
+
+/// What the selected agent listens to and who keeps silent, drawn over the grid
+/// (`super::listen`): character cells shaded by the attention weight they receive, and cells
+/// of agents whose gate is closed, dimmed.
+#[derive(Clone, Debug, Default)]
+pub struct Marks {
+    pub weights: Vec<((usize, usize), f32)>,
+    pub silent: Vec<(usize, usize)>,
+}
+
+/// [`lines`] with [`Marks`]: a weighted cell's background is [`theme::attention_bg`] of its
+/// weight (over the range's), a silent cell is dimmed.
+pub fn lines_marked(
+    g: &TextGrid,
+    flash: bool,
+    outline: &[(usize, usize)],
+    range: &[(usize, usize)],
+    marks: &Marks,
+) -> Vec<Line<'static>> {
     let mut out = Vec::with_capacity(g.height);
     for r in 0..g.height {
         let mut spans: Vec<Span<'static>> = Vec::new();
@@ -24,6 +45,12 @@ pub fn lines(
             let mut st = theme::cell(cell.style, flash);
             if range.contains(&(r, c)) {
                 st = st.bg(theme::heard_bg());
+            }
+            if let Some(&(_, w)) = marks.weights.iter().find(|(at, _)| *at == (r, c)) {
+                st = st.bg(theme::attention_bg(w));
+            }
+            if marks.silent.contains(&(r, c)) {
+                st = st.add_modifier(ratatui::style::Modifier::DIM);
             }
             if outline.contains(&(r, c)) {
                 st = st.bg(theme::outline_bg());

@@ -81,6 +81,9 @@ fn lines() -> Vec<Line<'static>> {
         Line::raw("                agent at this step and re-simulates with the same seed"),
         Line::raw("  g / b         (traffic) force gas / brake directly"),
         Line::raw(
+            "  r             attention: show the next round's weights (model.comm_rounds > 1)",
+        ),
+        Line::raw(
             "  x             clear forced actions              n / N  next / previous episode seed",
         ),
         Line::raw(""),
@@ -97,6 +100,14 @@ fn lines() -> Vec<Line<'static>> {
                 .skip(1),
         );
     }
+    out.push(Line::styled(
+        "  Attention and gate (model.comm = tarmac, model.gate)",
+        theme::TAB_ACTIVE,
+    ));
+    out.push(Line::raw(
+        "  att / gate    table: the selected agent's weight on each agent, each agent's gate",
+    ));
+    out.extend(super::listen::legend(true, true));
     out.push(Line::raw(""));
     out.extend(vec![
         Line::styled("  Runs", theme::TAB_ACTIVE),
@@ -114,6 +125,9 @@ fn lines() -> Vec<Line<'static>> {
         ),
         Line::raw(
             "  m             map: emitting cells / mean |c~| per cell / braking rate per cell",
+        ),
+        Line::raw(
+            "                / attention received per round / gate open rate (attention, gate)",
         ),
         Line::raw("  p             two-car probe (on the main axes)  z  vertical axis PC2 / PC3"),
     ]);

@@ -6,6 +6,7 @@ pub mod fit;
 pub mod grid;
 mod help;
 mod legend;
+mod listen;
 mod runs;
 mod train;
 

@@ -1,6 +1,6 @@
 //! The train view: the live episode, the training curves, the status line and progress gauge.
 
-use super::{fit, grid, legend};
+use super::{fit, grid, legend, listen};
 use crate::tui::app::App;
 use crate::tui::player::agent_number;
 use crate::tui::theme;
@@ -133,14 +133,18 @@ pub fn render(app: &App, f: &mut Frame, area: Rect) {
             let alive: Vec<_> = fr.agents.iter().filter(|a| a.alive).collect();
             let mut outline = Vec::new();
             let mut who = String::new();
-            if !alive.is_empty() {
-                let a = alive[app.train_sel % alive.len()];
+            let sel = (!alive.is_empty()).then(|| alive[app.train_sel % alive.len()]);
+            if let Some(a) = sel {
                 if let Some(pos) = a.pos {
                     outline = grid::window(scene, pos, scene.map.map_or(0, |m| m.vision));
                 }
                 who = format!("selected: agent {} {}", agent_number(a.slot), a.label);
             }
-            let mut lines = grid::lines(&fr.text_grid(), flash, &outline, &[]);
+            // The selected agent's attention (its last round) and the closed gates, as the
+            // Episode view draws them.
+            let round = sel.and_then(|a| listen::round(a, usize::MAX)).unwrap_or(0);
+            let marks = listen::marks(scene, fr, sel, round);
+            let mut lines = grid::lines_marked(&fr.text_grid(), flash, &outline, &[], &marks);
             lines.push(Line::raw(""));
             // The last frame shows the outcome and has no agents of its own: count the ones
             // that played.
@@ -165,6 +169,7 @@ pub fn render(app: &App, f: &mut Frame, area: Rect) {
             if !who.is_empty() {
                 lines.push(Line::styled(who, theme::WARN));
             }
+            lines.extend(listen::lines(fr, sel, round));
             lines.push(Line::styled(
                 if ep.success {
                     "episode: success".to_string()
@@ -180,7 +185,9 @@ pub fn render(app: &App, f: &mut Frame, area: Rect) {
                 lines.push(Line::raw(""));
                 lines.extend(explain);
             }
-            let legend = legend::lines(s.task, scene.map.is_some());
+            let mut legend = legend::lines(s.task, scene.map.is_some());
+            let (att, gate) = listen::has(fr);
+            legend.extend(listen::legend(att, gate));
             if lines.len() + 1 + legend.len() <= room {
                 lines.push(Line::raw(""));
                 lines.extend(legend);
@@ -204,8 +211,8 @@ pub fn render(app: &App, f: &mut Frame, area: Rect) {
     render_curves(
         f,
         right,
-        &s.metrics,
-        &s.partial,
+        (&s.metrics, &s.partial),
+        s.outcome_names,
         app.smoothing,
         s.supervised,
     );
@@ -263,15 +270,59 @@ fn bounds(v: &[(f64, f64)]) -> [f64; 2] {
     [(lo - pad).max(floor), hi + pad]
 }
 
-/// The curves: score, failure and curriculum; reward and baseline loss (REINFORCE) or
+/// The task's own outcomes that are shares of episodes (every point in 0..1: combat's win,
+/// draw and loss rates), in the task's order, as points: one per finished epoch, then one per
+/// update of the epoch in progress. The others (combat's enemy health left) are returned apart,
+/// with their last value, for the chart's title.
+#[allow(clippy::type_complexity)]
+fn outcome_series(
+    names: &[&'static str],
+    metrics: &[crate::train::EpochMetrics],
+    partial: &[crate::tui::worker::UpdatePoint],
+) -> (
+    Vec<(&'static str, Vec<(f64, f64)>)>,
+    Vec<(&'static str, f64)>,
+) {
+    let (mut rates, mut others) = (Vec::new(), Vec::new());
+    for &name in names {
+        let pts: Vec<(f64, f64)> = metrics
+            .iter()
+            .filter_map(|m| m.outcomes.get(name).map(|&v| (m.epoch as f64, v)))
+            .chain(
+                partial
+                    .iter()
+                    .filter_map(|p| p.outcomes.get(name).map(|&v| (p.x, v))),
+            )
+            .collect();
+        let Some(&(_, last)) = pts.last() else {
+            continue;
+        };
+        if pts.iter().all(|p| (0.0..=1.0).contains(&p.1)) {
+            rates.push((name, pts));
+        } else {
+            others.push((name, last));
+        }
+    }
+    (rates, others)
+}
+
+/// Colours of the outcome series, in order (Okabe and Ito: bluish green, blue, vermillion,
+/// reddish purple, ...), so win, draw and loss never meet as red against green alone.
+const OUTCOME_COLOURS: [usize; 6] = [2, 6, 5, 4, 1, 0];
+
+/// The curves: score, failure and curriculum (or, for a task that names its outcomes, those
+/// that are rates: combat's win, draw and loss); reward and baseline loss (REINFORCE) or
 /// cross-entropy (supervised), one point per finished epoch followed by one per update of the
 /// epoch in progress (`partial`), so the charts move before the first epoch ends. With
 /// `smoothing > 0` each series is drawn smoothed ([`ema`]), its raw points dimmed behind it.
 pub fn render_curves(
     f: &mut Frame,
     area: Rect,
-    metrics: &[crate::train::EpochMetrics],
-    partial: &[crate::tui::worker::UpdatePoint],
+    (metrics, partial): (
+        &[crate::train::EpochMetrics],
+        &[crate::tui::worker::UpdatePoint],
+    ),
+    outcome_names: &[&'static str],
     smoothing: f64,
     supervised: bool,
 ) {
@@ -336,30 +387,61 @@ pub fn render_curves(
             .style(theme::DIM)
             .data(data)
     }
+    let (rates, others) = outcome_series(outcome_names, metrics, partial);
+    let rates_s: Vec<Vec<(f64, f64)>> = rates.iter().map(|(_, v)| sm(v)).collect();
     let mut ds = Vec::new();
-    if smoothing > 0.0 {
-        ds.extend([raw(&score), raw(&fail), raw(&cur)]);
+    if rates.is_empty() {
+        if smoothing > 0.0 {
+            ds.extend([raw(&score), raw(&fail), raw(&cur)]);
+        }
+        ds.push(line("score", &score_s, theme::series(1)));
+        ds.push(line("failure", &fail_s, theme::series(0)));
+    } else {
+        if smoothing > 0.0 {
+            ds.extend(rates.iter().map(|(_, v)| raw(v)));
+            ds.push(raw(&cur));
+        }
+        for (i, ((name, _), v)) in rates.iter().zip(&rates_s).enumerate() {
+            let colour = theme::series(OUTCOME_COLOURS[i % OUTCOME_COLOURS.len()]);
+            ds.push(line(name, v, colour));
+        }
     }
-    ds.push(line("score", &score_s, theme::series(1)));
-    ds.push(line("failure", &fail_s, theme::series(0)));
     if !cur.is_empty() {
         ds.push(line("curriculum", &cur_s, theme::series(3)));
     }
-    let title = match last {
-        Some(m) => format!(
-            " score {:.3}  failure {:.3}{}{smoothed} ",
-            m.score,
-            m.failure,
-            m.curriculum_value
-                .map(|v| format!("  curriculum {v:.2}"))
-                .unwrap_or_default()
-        ),
-        None => " score / failure (no epoch yet) ".into(),
+    let cur_note = last
+        .and_then(|m| m.curriculum_value)
+        .map(|v| format!("  curriculum {v:.2}"))
+        .unwrap_or_default();
+    let title = if !rates.is_empty() {
+        let mut parts: Vec<String> = rates
+            .iter()
+            .map(|(n, v)| format!("{n} {:.3}", v.last().map_or(0.0, |p| p.1)))
+            .collect();
+        parts.extend(others.iter().map(|(n, v)| format!("{n} {v:.2}")));
+        format!(" {}{cur_note}{smoothed} ", parts.join("  "))
+    } else {
+        match last {
+            Some(m) => format!(
+                " score {:.3}  failure {:.3}{cur_note}{smoothed} ",
+                m.score, m.failure
+            ),
+            None => " score / failure (no epoch yet) ".into(),
+        }
     };
     let x_axis = || x_axis(xb);
     // Fitted to the data (all three are fractions: kept within 0..1), so a curve that moves
     // between 0.02 and 0.05 is not a flat line at the bottom.
-    let all: Vec<(f64, f64)> = score.iter().chain(&fail).chain(&cur).copied().collect();
+    let all: Vec<(f64, f64)> = if rates.is_empty() {
+        score.iter().chain(&fail).chain(&cur).copied().collect()
+    } else {
+        rates
+            .iter()
+            .flat_map(|(_, v)| v)
+            .chain(&cur)
+            .copied()
+            .collect()
+    };
     let yb = bounds(&all);
     let yb = [yb[0].max(0.0), yb[1].min(1.0).max(yb[0] + 1e-3)];
     f.render_widget(
