@@ -1,6 +1,6 @@
 //! End to end: the real binary in a pseudo-terminal. Keys go in, the screen comes back through
 //! a terminal parser; the train view must show a rising epoch counter, and quitting must leave a
-//! checkpoint behind.
+//! checkpoint behind; a real mouse click switches views and the wheel scrolls a list.
 
 use portable_pty::{CommandBuilder, PtySize, native_pty_system};
 use std::io::{Read, Write};
@@ -245,4 +245,92 @@ fn the_real_binary_trains_in_a_terminal_and_quits_with_a_checkpoint() {
     );
     let status = std::fs::read_to_string(run.join("status.json")).unwrap();
     assert!(status.contains("stopped"), "{status}");
+}
+
+/// Where `text` starts on a screen: (column, row), both from 0.
+fn find_on(screen: &str, text: &str) -> Option<(u16, u16)> {
+    screen.lines().enumerate().find_map(|(row, l)| {
+        let byte = l.find(text)?;
+        Some((l[..byte].chars().count() as u16, row as u16))
+    })
+}
+
+/// The bytes a terminal sends in SGR mouse mode (1006) for button code `b` at cell
+/// (`col`, `row`), from 0: `ESC [ < b ; col+1 ; row+1 M` on press, `m` on release.
+fn sgr(b: u8, (col, row): (u16, u16), press: bool) -> Vec<u8> {
+    format!(
+        "\x1b[<{b};{};{}{}",
+        col + 1,
+        row + 1,
+        if press { 'M' } else { 'm' }
+    )
+    .into_bytes()
+}
+
+/// The real binary reads a real terminal's mouse: a left click on a tab's title switches to
+/// that view, and the wheel over the Episode view's agent table moves down the list, the
+/// selected agent following the wheel.
+#[test]
+fn in_the_real_binary_a_click_switches_views_and_the_wheel_scrolls_a_list() {
+    let mut tui = Tui::start(&["train.episodes_per_update=8"]);
+    let ready = tui.wait("the ready screen", 120, |s| s.contains("READY: press t"));
+    let click = |tui: &mut Tui, at: (u16, u16)| {
+        tui.keys(&sgr(0, at, true));
+        tui.keys(&sgr(0, at, false));
+    };
+    let runs = find_on(&ready, "3 Runs").expect("the Runs tab");
+    click(&mut tui, (runs.0 + 2, runs.1));
+    let s = tui.wait("the Runs view", 30, |s| s.contains("No saved runs yet"));
+    assert!(!s.contains("READY: press t"), "{s}");
+    let episode = find_on(&s, "2 Episode").expect("the Episode tab");
+    click(&mut tui, (episode.0 + 3, episode.1));
+    tui.wait("the Episode view", 30, |s| s.contains("agents at step"));
+    // Step on until the table lists at least four cars.
+    let numbers = |s: &str| -> Vec<usize> {
+        s.lines()
+            .filter_map(|l| {
+                let (_, rest) = l.split_once("││")?;
+                rest.split_whitespace().next()?.parse().ok()
+            })
+            .collect()
+    };
+    let mut s = tui.screen();
+    for _ in 0..40 {
+        if numbers(&s).len() >= 4 {
+            break;
+        }
+        tui.keys(b"l");
+        std::thread::sleep(Duration::from_millis(150));
+        s = tui.screen();
+    }
+    let rows = numbers(&s);
+    assert!(rows.len() >= 4, "four cars in the table: {s}");
+    assert!(
+        s.contains(&format!("forces it for agent {} here", rows[0])),
+        "{s}"
+    );
+    // Three wheel notches down over the table: the selection moves to the fourth row.
+    let table = find_on(&s, "agents at step").expect("the agent table");
+    let over = (table.0 + 2, table.1 + 3);
+    for _ in 0..3 {
+        tui.keys(&sgr(65, over, true));
+    }
+    let fourth = format!("forces it for agent {} here", rows[3]);
+    let s = tui.wait("the wheel to move the selection", 30, |s| {
+        s.contains(&fourth)
+    });
+    // And one notch up, back to the third.
+    tui.keys(&sgr(64, over, true));
+    let third = format!("forces it for agent {} here", rows[2]);
+    let back = tui.wait("the wheel up", 30, |s| s.contains(&third));
+    println!("after the wheel:\n{s}\nafter one notch up:\n{back}");
+    tui.keys(b"q");
+    let start = Instant::now();
+    while tui.child.try_wait().unwrap().is_none() {
+        assert!(
+            start.elapsed() < Duration::from_secs(60),
+            "the binary did not quit"
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    }
 }

@@ -124,7 +124,11 @@ fn the_selected_agent_shows_the_attention_weights_its_rollout_computed_per_round
     let small = screen(&app, 80, 24);
     insta::assert_snapshot!("tarmac_episode_view_80x24", small);
     assert!(small.contains("att"), "{small}");
-    assert!(small.contains("listens (round 1/2)"), "{small}");
+    // The grid leaves no room under it for the listing there: the table's `att` keeps the
+    // weights (the selected agent's own, round 1, in its row).
+    let own = weights[0][0].1;
+    let row = row_of(&small, slot).unwrap_or_else(|| panic!("row of {slot} in\n{small}"));
+    assert!(row.contains(&format!(" {own:.2} ")), "{own:.2} in `{row}`");
     app.quit();
 }
 
