@@ -3,6 +3,7 @@
 
 use super::*;
 use crate::envs::Env;
+use crate::envs::render::CellStyle;
 use rand::rngs::SmallRng;
 use rand::{RngExt, SeedableRng};
 
